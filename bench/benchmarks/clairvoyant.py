@@ -1,0 +1,197 @@
+"""How low the error can go at a pixel budget: a clairvoyant greedy sampler beside DCM, on one reference.
+
+Run: ``python -m bench.benchmarks.clairvoyant [--scene office --scene museum] [--quality default]
+[--checkpoints 4,6,8] [--rounds 200] [--json F]``.
+
+The clairvoyant sampler reads the reference, which no sampler may do, so it
+is a diagnostic and never registered. It starts from the corner grid of
+DCM's regular subdivision (every 8th row and column and the last ones) and
+then, in ``rounds`` equal batches, evaluates the unevaluated pixels where the
+current Delaunay-linear reconstruction is furthest from the reference. It is
+not a proof of a lower bound (a better interpolant on the same pixels could
+do better), but no sampler that only sees what it evaluated can choose its
+pixels better than by the true error, so when DCM's figures sit above the
+paper's and so do the clairvoyant's, the scene at that size is harder than
+the paper's, not DCM worse than Guo's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+__all__ = ["clairvoyant_series", "main"]
+
+_METRICS = ("rel_l1", "rel_l2")
+
+
+def _corner_grid(shape, step):
+    H, W = shape
+    mask = np.zeros(shape, bool)
+    rows = np.unique(np.r_[np.arange(0, H, step), H - 1])
+    cols = np.unique(np.r_[np.arange(0, W, step), W - 1])
+    mask[np.ix_(rows, cols)] = True
+    return mask
+
+
+def _check_checkpoints(checkpoints):
+    pts = sorted({float(p) for p in checkpoints})
+    if not pts or pts[0] <= 0 or pts[-1] > 100:
+        raise ValueError(f"checkpoints must be percentages in (0, 100], got {list(checkpoints)!r}")
+    return pts
+
+
+def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
+    """Errors of the clairvoyant greedy sampler at each checkpoint.
+
+    Parameters
+    ----------
+    image : (M, N, 3) float32 ndarray
+        The reference work image, read directly.
+    checkpoints : sequence of float
+        Percentages of the work-image pixels, in ``(0, 100]``.
+    rounds : int, keyword-only
+        Equal batches from the starting grid to the largest checkpoint; more
+        rounds are greedier (200 and 400 differ by 0.0006 in rel L1 at 6 % on
+        office at default quality).
+    grid : int, keyword-only
+        Spacing of the starting corner grid (DCM's elementary block size).
+    scale : int, keyword-only
+        Filter-down factor from work to output image before scoring.
+
+    Returns
+    -------
+    rows : list of dict
+        One per checkpoint: ``evaluated_pct``, ``n_evaluated`` and the output
+        image's ``rel_l1`` and ``rel_l2``. A checkpoint below the starting
+        grid is scored on the first ``n`` pixels of the grid in raster order.
+    """
+    from bench.metrics import compute_metrics
+    from bench.runner import output_image
+    from oracle.reconstruct import linear_fill
+
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.float32:
+        raise ValueError(f"image must be an (M, N, 3) float32 array, got shape {img.shape} and dtype {img.dtype}")
+    if not np.isfinite(img).all():
+        raise ValueError("image has non-finite values")
+    if int(rounds) != rounds or rounds < 1:
+        raise ValueError(f"rounds must be a positive integer, got {rounds!r}")
+    if int(grid) != grid or grid < 1:
+        raise ValueError(f"grid must be a positive integer, got {grid!r}")
+    pts = _check_checkpoints(checkpoints)
+    H, W = img.shape[:2]
+    total = H * W
+    target = {p: min(total, max(1, int(round(p / 100 * total)))) for p in pts}
+    ref_out = output_image(img, scale=scale)
+
+    def score(mask, p):
+        r, c = np.nonzero(mask)
+        approx = linear_fill(r, c, img[r, c], (H, W))
+        m = compute_metrics(ref_out, output_image(approx, scale=scale), names=_METRICS)
+        return {"evaluated_pct": p, "n_evaluated": int(r.size), **{k: float(v) for k, v in m.items()}}
+
+    start = _corner_grid((H, W), int(grid))
+    n0 = int(start.sum())
+    out = []
+    for p in pts:
+        if target[p] <= n0:
+            flat = np.flatnonzero(start)[: target[p]]
+            m = np.zeros((H, W), bool)
+            m.ravel()[flat] = True
+            out.append(score(m, p))
+    later = [p for p in pts if target[p] > n0]
+    if not later:
+        return out
+    mask = start.copy()
+    n_max = target[later[-1]]
+    batch = max(1, -(-(n_max - n0) // int(rounds)))
+    for p in later:
+        while mask.sum() < target[p]:
+            r, c = np.nonzero(mask)
+            err = np.abs(linear_fill(r, c, img[r, c], (H, W)) - img).sum(axis=-1)
+            err[mask] = -1.0
+            k = int(min(batch, target[p] - r.size))
+            mask.ravel()[np.argpartition(err.ravel(), -k)[-k:]] = True
+        out.append(score(mask, p))
+    return out
+
+
+def _dcm_series(ref, checkpoints, *, scale):
+    from bench.metrics import compute_metrics
+    from bench.runner import output_image
+    from dcm import DCMSampler
+    from oracle import PixelOracle
+
+    H, W = ref.shape
+    s = DCMSampler().bind(PixelOracle(ref), seed=0)
+    ref_out = output_image(ref.radiance, scale=scale)
+    out = []
+    for p in checkpoints:
+        s.run_to(min(H * W, max(1, int(round(p / 100 * H * W)))))
+        m = compute_metrics(ref_out, output_image(s.reconstruct(), scale=scale), names=_METRICS)
+        out.append({k: float(v) for k, v in m.items()})
+    return out
+
+
+def _floor(ref, *, scale):
+    from bench.metrics import noise_floor
+    from bench.runner import output_image
+
+    if ref.halves is None:
+        return None
+    halves = np.stack([output_image(ref.halves[k], scale=scale) for k in range(2)])
+    return noise_floor(output_image(ref.radiance, scale=scale), halves, names=_METRICS)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", action="append", help="built-in name or .exr/.xml path (repeatable; default office, museum)")
+    ap.add_argument("--quality", default="default")
+    ap.add_argument("--checkpoints", default="4,6,8", help="comma-separated percentages (default 4,6,8)")
+    ap.add_argument("--rounds", type=int, default=200)
+    ap.add_argument("--json", help="also write the rows to this JSON file")
+    args = ap.parse_args(argv)
+    from bench.runner import _scale_of, atomic_write_text, load_reference, resolve_scene
+
+    try:
+        pts = _check_checkpoints(float(x) for x in args.checkpoints.split(",") if x.strip())
+    except ValueError as e:
+        ap.error(f"--checkpoints: {e}")
+    if args.rounds < 1:
+        ap.error(f"--rounds must be a positive integer, got {args.rounds}")
+    try:
+        sources = [resolve_scene(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
+    except (ValueError, OSError) as e:
+        ap.error(str(e))
+    rows = []
+    for src in sources:
+        ref, _ = load_reference(src, progress=True)
+        scale = _scale_of(ref)
+        H, W = ref.shape
+        print(f"{src.label} ({H}x{W} work px, output / {scale}): clairvoyant greedy, {args.rounds} rounds ...",
+              file=sys.stderr, flush=True)
+        clair = clairvoyant_series(ref.radiance, pts, rounds=args.rounds, scale=scale)
+        print(f"{src.label}: DCM (seed 0) ...", file=sys.stderr, flush=True)
+        dcm = _dcm_series(ref, pts, scale=scale)
+        floor = _floor(ref, scale=scale)
+        fl = "n/a" if floor is None else f"{floor['rel_l1']:.4f} / {floor['rel_l2']:.4f}"
+        print(f"\n{src.label}, {H}x{W}, noise floor (rel L1 / L2) {fl}")
+        print(f"{'pct':>5}  {'clairvoyant L1 / L2':>20}  {'dcm L1 / L2':>16}  dcm / clairvoyant (L1)")
+        for c, d in zip(clair, dcm):
+            print(f"{c['evaluated_pct']:5g}  {c['rel_l1']:10.4f} / {c['rel_l2']:.4f}  {d['rel_l1']:7.4f} / {d['rel_l2']:.4f}"
+                  f"  {d['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}")
+            rows.append({"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
+                         **c, "dcm_rel_l1": d["rel_l1"], "dcm_rel_l2": d["rel_l2"],
+                         "floor_rel_l1": None if floor is None else floor["rel_l1"],
+                         "floor_rel_l2": None if floor is None else floor["rel_l2"]})
+    if args.json:
+        atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,112 @@
+"""The clairvoyant greedy probe (bench.benchmarks.clairvoyant): known answers on synthetic images."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bench.benchmarks.clairvoyant import clairvoyant_series, main
+from bench.registry import sampler_names
+from oracle.exr import write_reference
+from oracle.reconstruct import linear_fill
+
+from _synth import scene_like
+
+
+def _step(shape=(48, 64), angle=0.6):
+    r, c = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
+    d = (r - shape[0] / 2) * np.cos(angle) - (c - shape[1] / 2) * np.sin(angle)
+    img = np.where(d > 0, 1.0, 0.1).astype(np.float32)
+    return np.repeat(img[..., None], 3, axis=2), np.abs(d)
+
+
+def test_ramp_is_exact_at_any_budget():
+    r, c = np.mgrid[0:40, 0:56].astype(np.float32)
+    img = np.stack([0.1 + 0.01 * r, 0.2 + 0.005 * c, 0.3 + 0.002 * (r + c)], axis=-1).astype(np.float32)
+    rows = clairvoyant_series(img, [5, 10], rounds=4)
+    for row in rows:
+        assert row["rel_l1"] < 1e-5 and row["rel_l2"] < 1e-5
+
+
+def test_full_budget_is_the_reference():
+    img = scene_like((30, 41)).radiance
+    (row,) = clairvoyant_series(img, [100], rounds=3)
+    assert row["n_evaluated"] == 30 * 41
+    assert row["rel_l1"] == 0.0
+
+
+def test_pixels_go_to_the_edge_and_beat_random():
+    img, dist = _step()
+    rows = clairvoyant_series(img, [8], rounds=8)
+    H, W = img.shape[:2]
+    n = rows[0]["n_evaluated"]
+    flat = np.random.default_rng(0).permutation(H * W)[:n]
+    r, c = np.divmod(flat, W)
+    rand = np.abs(linear_fill(r, c, img[r, c], (H, W)) - img).sum() / np.abs(img).sum()
+    assert rows[0]["rel_l1"] < 0.5 * rand
+    assert n == round(0.08 * H * W)
+
+
+def test_monotone_over_checkpoints_and_deterministic():
+    img = scene_like((48, 72)).radiance
+    a = clairvoyant_series(img, [3, 6, 12, 25], rounds=20)
+    b = clairvoyant_series(img, [3, 6, 12, 25], rounds=20)
+    assert a == b
+    l1 = [row["rel_l1"] for row in a]
+    assert all(x >= y for x, y in zip(l1, l1[1:]))
+
+
+def test_below_the_starting_grid():
+    img = scene_like((40, 40)).radiance
+    (row,) = clairvoyant_series(img, [1], rounds=2)
+    assert row["n_evaluated"] == 16
+
+
+@pytest.mark.parametrize("kw, match", [({"rounds": 0}, "rounds"), ({"grid": 0}, "grid"), ({"rounds": 1.5}, "rounds")])
+def test_bad_options(kw, match):
+    with pytest.raises(ValueError, match=match):
+        clairvoyant_series(scene_like((20, 20)).radiance, [6], **kw)
+
+
+@pytest.mark.parametrize("pts", [[], [0], [101], [-2, 6]])
+def test_bad_checkpoints(pts):
+    with pytest.raises(ValueError, match="checkpoints"):
+        clairvoyant_series(scene_like((20, 20)).radiance, pts)
+
+
+def test_bad_image():
+    img = scene_like((20, 20)).radiance
+    with pytest.raises(ValueError, match="float32"):
+        clairvoyant_series(img.astype(np.float64), [6])
+    img[3, 4, 0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        clairvoyant_series(img, [6])
+
+
+def test_not_a_sampler():
+    # it reads the reference, so it must never be offered as a sampler
+    assert not any("clairvoyant" in name for name in sampler_names())
+
+
+def test_main_on_an_exr(tmp_path, capsys):
+    ref = scene_like((36, 54))
+    path = tmp_path / "tiny.exr"
+    write_reference(path, ref)
+    out = tmp_path / "rows.json"
+    assert main(["--scene", str(path), "--checkpoints", "6,12", "--rounds", "5", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "tiny" in text and "dcm / clairvoyant" in text
+    rows = json.loads(out.read_text())
+    assert [r["evaluated_pct"] for r in rows] == [6, 12]
+    assert all(r["dcm_rel_l1"] > 0 and r["rel_l1"] > 0 for r in rows)
+
+
+def test_main_rejects_bad_arguments(capsys):
+    with pytest.raises(SystemExit):
+        main(["--checkpoints", "0,6"])
+    assert "--checkpoints" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--scene", "nosuchscene"])
+    assert "valid scenes" in capsys.readouterr().err
