@@ -64,6 +64,11 @@ class DCMSampler(Sampler):
         Edge blocks of one iteration are taken in this many slices in that
         order, each through the whole Fig. 9 sequence (1 = every block's
         spacing-4 pixels before any block's spacing-2 ones).
+    quads : {'full', 'cross'}
+        How far a complex block's Fig. 9 (e)-(h) goes in its own round:
+        ``'full'`` evaluates its quads' boundaries (its own boundary and its
+        inner cross) to spacing 1; ``'cross'`` stops at the inner cross at
+        the boundary's spacing and leaves the rest to the next iteration.
     confidence : int or 'auto'
         Passes per evaluation asked from the oracle (confidence relocation,
         Section 5): an integer c gives every evaluated pixel c times the base
@@ -99,6 +104,7 @@ class DCMSampler(Sampler):
         "noise_k": 4.0,
         "order": "contrast",
         "chunks": 4,
+        "quads": "full",
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -126,6 +132,8 @@ class DCMSampler(Sampler):
                 raise SamplerError(f"dcm: {key} must be True or False, got {cfg[key]!r}")
         if cfg["order"] not in ("contrast", "random"):
             raise SamplerError(f"dcm: order must be 'contrast' or 'random', got {cfg['order']!r}")
+        if cfg["quads"] not in ("full", "cross"):
+            raise SamplerError(f"dcm: quads must be 'full' or 'cross', got {cfg['quads']!r}")
         ch = cfg["chunks"]
         if isinstance(ch, bool) or not isinstance(ch, (int, np.integer)) or ch < 1:
             raise SamplerError(f"dcm: chunks must be an integer >= 1, got {ch!r}")
@@ -496,16 +504,40 @@ class DCMSampler(Sampler):
                 # complex block then spreads its evaluations over its quads
                 # (its inner cross now, the quads' own boundaries in the next
                 # iteration) instead of finishing its own boundary.
+                was = lv.complex[idx].copy()
                 yield from self._simplicity(lv, idx, first=True, cross=None if last else sp)
                 tested = True
+                yield self._new(self._quad_boundaries(lv, idx[lv.complex[idx] & ~was]))
                 if not last:
                     idx = idx[~lv.complex[idx]]
             elif tested and last:
                 # the full boundary is known now: re-run the free tests on it
+                was = lv.complex[idx].copy()
                 yield from self._simplicity(lv, idx, first=False)
+                yield self._new(self._quad_boundaries(lv, idx[lv.complex[idx] & ~was]))
             if last:
                 break
             sp //= 2
+
+    def _quad_boundaries(self, lv, idx):
+        """Flat indices of the boundaries of the quads of complex blocks ``idx`` at spacing 1 (``quads='full'``).
+
+        Decision: the paper's complex sequence is (a), (b), (c), (e)-(h),
+        four steps after the boundary's spacing 2 that put "evaluated pixels
+        in the block interior". We end it with the quads' whole boundaries
+        (the block's own and its inner cross at spacing 1) in the block's own
+        round, so a block known to be complex is resolved before weaker edge
+        blocks further down the order get their boundaries. Measured at
+        default quality, seed 0, rel L1 against ``quads='cross'``: office
+        0.0226 -> 0.0212 at 6 %, 0.0164 -> 0.0142 at 10 %; museum 0.0436 ->
+        0.0386 at 10 %, 0.0182 -> 0.0103 at 30 %. A 2x2 block's quads are
+        pixels, left to the next iteration.
+        """
+        if self.config["quads"] != "full" or lv.size < 4 or idx.size == 0:
+            return np.empty(0, np.int64)
+        buf = np.empty(int(lv.perimeters[idx].sum()), np.int64)
+        n = spacing_pixels(lv.r0, lv.r1, lv.c0, lv.c1, idx, 1, self.shape[1], buf)
+        return np.concatenate((buf[:n], self._cross_pixels(lv, idx, 1)))
 
     def _cross(self, lv, idx, sp):
         """Inner cross of complex blocks ``idx`` at spacings ``s/2, s/4, ..., sp`` (Fig. 9 e-h)."""

@@ -128,13 +128,15 @@ def test_contrast_order_refines_the_strongest_edge_first():
     assert m[:, 96:105].sum() > 2 * m[:, 16:25].sum()
 
 
-@pytest.mark.parametrize("bad", [{"order": "best"}, {"chunks": 0}, {"chunks": 1.5}, {"noise_k": -1}])
+@pytest.mark.parametrize("bad", [{"order": "best"}, {"chunks": 0}, {"chunks": 1.5}, {"noise_k": -1},
+                                 {"quads": "half"}])
 def test_bad_order_chunks_noise_k(bad):
     with pytest.raises(SamplerError, match=next(iter(bad))):
         DCMSampler(**bad).bind(PixelOracle(Reference(grey(np.ones((9, 9))))))
 
 
-@pytest.mark.parametrize("params", [{"order": "random", "chunks": 1, "noise_k": 0}, {"chunks": 16}])
+@pytest.mark.parametrize("params", [{"order": "random", "chunks": 1, "noise_k": 0}, {"chunks": 16},
+                                    {"quads": "cross"}])
 def test_schedules_still_reach_the_reference(params):
     ref = noisy_reference(grey(np.random.default_rng(2).uniform(0.1, 1, (21, 35))), 0.05)
     s = DCMSampler(**params).bind(PixelOracle(ref), seed=0)

@@ -430,10 +430,27 @@ def test_ablations_still_converge(params):
     np.testing.assert_array_equal(s.reconstruct(), ref.radiance)
 
 
-def test_complex_block_skips_its_last_round_and_quads_get_the_inner_cross():
+def test_complex_block_quads_full_in_its_own_round():
     rr, cc = np.mgrid[0:17, 0:17]
     v = np.where((rr - 4.3) * (cc - 3.8) > 0, 1.0, 0.2)
     s = run(two_blocks(v), first_order=False)
+    m = s.oracle.mask
+    while not (m[4, 0:9:2].all() and m[0:9:2, 4].all()):
+        s.step(1)
+    assert s._levels[0].complex[0]
+    # (a)-(c), then the inner cross at the boundary's spacing before anything finer
+    assert m[0, 0:9:2].all() and not m[4, 1:8:2].any() and not m[1:8:2, 4].any()
+    while "end_8x8_boundaries" not in s.stage_marks:
+        s.step(1)
+    # quads='full': the quads' whole boundaries within the 8x8 round, their interiors left
+    assert m[4, 0:9].all() and m[0:9, 4].all() and m[0, 0:9].all() and m[0:9, 0].all() and m[8, 0:9].all()
+    assert not m[1:4, 1:4].any() and not m[5:8, 5:8].any()
+
+
+def test_complex_block_skips_its_last_round_and_quads_get_the_inner_cross():
+    rr, cc = np.mgrid[0:17, 0:17]
+    v = np.where((rr - 4.3) * (cc - 3.8) > 0, 1.0, 0.2)
+    s = run(two_blocks(v), first_order=False, quads="cross")
     while "end_8x8_boundaries" not in s.stage_marks:
         s.step(1)
     m = s.oracle.mask.copy()
