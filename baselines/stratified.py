@@ -134,14 +134,7 @@ class StratifiedSampler(Sampler):
     params: dict = {"confidence": 1}
 
     def _setup(self):
-        c = self.config["confidence"]
-        if c != "auto" and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1):
-            raise SamplerError(f"stratified: confidence must be an integer >= 1 or 'auto', got {c!r}")
-        if c == "auto" and not callable(getattr(self.oracle, "evaluate_adaptive", None)):
-            raise SamplerError(
-                "stratified: confidence=auto needs an oracle with evaluate_adaptive (NoisyStackOracle or "
-                f"LiveMitsubaOracle), got {type(self.oracle).__name__}"
-            )
+        self._check_confidence()
         self._order, self.level_ends = stratified_order(self.shape, self.rng)
         self._pos = 0
         self._vals = np.empty((self._order.size, 3), np.float32)

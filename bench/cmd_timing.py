@@ -6,7 +6,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from .config import positive_int
+from .config import nonnegative_int, positive_int
 
 DEFAULT_TIMING_OUTPUT = Path("runs") / "timing"
 
@@ -63,16 +63,6 @@ def register(subparsers):
 
 
 
-def _nonnegative_int(text, flag):
-    try:
-        value = int(str(text).strip())
-    except ValueError:
-        raise ValueError(f"{flag}: expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise ValueError(f"{flag}: expected an integer >= 0, got {value}")
-    return value
-
-
 def _scene_arg(text, quality):
     from .runner import resolve_scene
 
@@ -90,7 +80,7 @@ def timing_command(args):
 
     resolve_quality(args.quality)
     spp = None if args.spp is None else positive_int(args.spp, "--spp")
-    seed = _nonnegative_int(args.seed, "--seed")
+    seed = nonnegative_int(args.seed, "--seed")
     registry.parse_spec(args.sampler)
     scenes = [_scene_arg(s, args.quality) for s in (args.scene or ["office", "museum"])]
     out = Path(args.output) if args.output else DEFAULT_TIMING_OUTPUT
@@ -122,15 +112,12 @@ def _budgets(text):
 
 
 def equal_cost_command(args):
-    import numpy as np
-
     from oracle.scenes import resolve_quality
 
     from . import plots
     from .equal_cost import (check_budgets, check_relocation_specs, default_samplers, equal_cost_figures, get_stack,
                              run_equal_cost, summarize)
-    from .metrics import noise_floor
-    from .runner import output_image
+    from .runner import reference_floor
 
     resolve_quality(args.quality)
     K = positive_int(args.passes, "--passes")
@@ -152,9 +139,8 @@ def equal_cost_command(args):
         from oracle.render import get_reference
 
         ref, _ = get_reference(scene, quality=args.quality, spp=stack.meta.get("reference_spp"), progress=False)
-        if ref.halves is not None and ref.radiance.shape == stack.reference.shape:
-            halves = np.stack([output_image(ref.halves[k], scale=scale) for k in range(2)])
-            floor = noise_floor(output_image(ref.radiance, scale=scale), halves)
+        if ref.radiance.shape == stack.reference.shape:
+            floor = reference_floor(ref, scale=scale)
     except (OSError, ValueError):
         floor = None
     rows = run_equal_cost(stack, out, scene=label, samplers=samplers, budgets=budgets, seeds=range(n_seeds),

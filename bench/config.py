@@ -38,6 +38,7 @@ __all__ = [
     "parse_checkpoints",
     "parse_seeds",
     "positive_int",
+    "nonnegative_int",
     "load_config",
     "get_matrix",
 ]
@@ -239,10 +240,19 @@ def _relative_scene(scene, base):
 
 def positive_int(text, flag):
     """Parse a command-line count, naming ``flag`` in the error."""
+    return _int_at_least(text, flag, 1, "a positive integer")
+
+
+def nonnegative_int(text, flag):
+    """Parse a command-line integer >= 0 (a seed), naming ``flag`` in the error."""
+    return _int_at_least(text, flag, 0, "an integer >= 0")
+
+
+def _int_at_least(text, flag, low, expected):
     try:
         value = int(str(text).strip())
     except ValueError:
-        raise ValueError(f"{flag}: expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise ValueError(f"{flag}: expected a positive integer, got {value}")
+        raise ValueError(f"{flag}: expected {expected}, got {text!r}") from None
+    if value < low:
+        raise ValueError(f"{flag}: expected {expected}, got {value}")
     return value

@@ -75,6 +75,8 @@ __all__ = [
     "resolve_scene",
     "load_reference",
     "output_image",
+    "reference_floor",
+    "scale_of",
     "run_one",
     "run_matrix",
     "read_results",
@@ -194,7 +196,32 @@ def output_image(image, *, scale):
     return filter_down(image, scale=scale)
 
 
-def _scale_of(ref):
+def reference_floor(ref, *, scale, ref_out=None, names=None):
+    """The noise floor of a reference on its output image, from its two halves (None without halves).
+
+    Parameters
+    ----------
+    ref : Reference
+    scale : int
+        Filter-down factor, as for :func:`output_image`.
+    ref_out : (M, N, 3) float32 ndarray, optional
+        ``output_image(ref.radiance, scale=scale)`` when the caller has it already.
+    names : sequence of str, optional
+        Metrics, as in :func:`bench.metrics.noise_floor`.
+
+    Returns
+    -------
+    floor : dict of str to float or None
+    """
+    if ref.halves is None:
+        return None
+    if ref_out is None:
+        ref_out = output_image(ref.radiance, scale=scale)
+    halves = np.stack([output_image(ref.halves[k], scale=scale) for k in range(2)])
+    return noise_floor(ref_out, halves, names=names)
+
+
+def scale_of(ref):
     try:
         scale = int(ref.meta.get("scale", _DEFAULT_SCALE))
     except (TypeError, ValueError):
@@ -295,7 +322,7 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
         raise: checkpoints after it get ``status="error"`` rows.
     """
     checkpoints = parse_checkpoints(checkpoints)
-    scale = _scale_of(reference) if scale is None else int(scale)
+    scale = scale_of(reference) if scale is None else int(scale)
     if reference_out is None:
         reference_out = output_image(reference.radiance, scale=scale)
     h, w = reference.shape
@@ -558,7 +585,7 @@ def _worker_reference(source):
     key = (source.label, source.kind, str(source.value) if source.kind != "object" else id(source.value))
     if key not in _WORKER_REFS:
         ref, _ = load_reference(source, progress=False)
-        scale = _scale_of(ref)
+        scale = scale_of(ref)
         _WORKER_REFS.clear()  # one scene at a time keeps a worker's memory flat
         _WORKER_REFS[key] = (ref, output_image(ref.radiance, scale=scale), scale)
     return _WORKER_REFS[key]
@@ -649,12 +676,9 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     loaded = {}
     for src in sources:
         ref, path = load_reference(src, progress=show)
-        scale = _scale_of(ref)
+        scale = scale_of(ref)
         ref_out = output_image(ref.radiance, scale=scale)
-        floor = None
-        if ref.halves is not None:
-            halves_out = np.stack([output_image(ref.halves[k], scale=scale) for k in range(2)])
-            floor = noise_floor(ref_out, halves_out)
+        floor = reference_floor(ref, scale=scale, ref_out=ref_out)
         loaded[src.label] = (src, ref, path, ref_out, scale, floor)
         layout.scene_dir(src.label).mkdir(parents=True, exist_ok=True)
         atomic_save_npz(layout.reference_npz(src.label), out=ref_out, work_shape=np.array(ref.shape))

@@ -137,14 +137,7 @@ class DCMSampler(Sampler):
         ch = cfg["chunks"]
         if isinstance(ch, bool) or not isinstance(ch, (int, np.integer)) or ch < 1:
             raise SamplerError(f"dcm: chunks must be an integer >= 1, got {ch!r}")
-        c = cfg["confidence"]
-        if c != "auto" and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1):
-            raise SamplerError(f"dcm: confidence must be an integer >= 1 or 'auto', got {c!r}")
-        if c == "auto" and not callable(getattr(self.oracle, "evaluate_adaptive", None)):
-            raise SamplerError(
-                "dcm: confidence=auto needs an oracle with evaluate_adaptive (NoisyStackOracle or "
-                f"LiveMitsubaOracle), got {type(self.oracle).__name__}"
-            )
+        self._check_confidence()
 
     def _setup(self):
         self._validate_config()
@@ -504,17 +497,16 @@ class DCMSampler(Sampler):
                 # complex block then spreads its evaluations over its quads
                 # (its inner cross now, the quads' own boundaries in the next
                 # iteration) instead of finishing its own boundary.
-                was = lv.complex[idx].copy()
                 yield from self._simplicity(lv, idx, first=True, cross=None if last else sp)
                 tested = True
-                yield self._new(self._quad_boundaries(lv, idx[lv.complex[idx] & ~was]))
+                # a level's complex flags start False and complex blocks leave idx below, so these are new
+                yield self._new(self._quad_boundaries(lv, idx[lv.complex[idx]]))
                 if not last:
                     idx = idx[~lv.complex[idx]]
             elif tested and last:
                 # the full boundary is known now: re-run the free tests on it
-                was = lv.complex[idx].copy()
                 yield from self._simplicity(lv, idx, first=False)
-                yield self._new(self._quad_boundaries(lv, idx[lv.complex[idx] & ~was]))
+                yield self._new(self._quad_boundaries(lv, idx[lv.complex[idx]]))
             if last:
                 break
             sp //= 2

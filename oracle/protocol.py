@@ -183,6 +183,22 @@ class Sampler(abc.ABC):
         """Rows and columns of the pixels the reconstruction rests on."""
         return np.nonzero(self.oracle.mask)
 
+    def _check_confidence(self):
+        """Validate ``self.config['confidence']`` (an integer >= 1 or ``'auto'``) against the bound oracle.
+
+        For samplers with a ``confidence`` parameter (confidence relocation,
+        Guo 98 sec. 5); ``'auto'`` needs an oracle with ``evaluate_adaptive``.
+        """
+        c = self.config["confidence"]
+        who = self.name or type(self).__name__
+        if c != "auto" and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1):
+            raise SamplerError(f"{who}: confidence must be an integer >= 1 or 'auto', got {c!r}")
+        if c == "auto" and not callable(getattr(self.oracle, "evaluate_adaptive", None)):
+            raise SamplerError(
+                f"{who}: confidence=auto needs an oracle with evaluate_adaptive (NoisyStackOracle or "
+                f"LiveMitsubaOracle), got {type(self.oracle).__name__}"
+            )
+
     # -- the plugin's part (see the class docstring) ---------------------------------
     @abc.abstractmethod
     def _setup(self):

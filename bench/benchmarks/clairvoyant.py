@@ -37,13 +37,6 @@ def _corner_grid(shape, step):
     return mask
 
 
-def _check_checkpoints(checkpoints):
-    pts = sorted({float(p) for p in checkpoints})
-    if not pts or pts[0] <= 0 or pts[-1] > 100:
-        raise ValueError(f"checkpoints must be percentages in (0, 100], got {list(checkpoints)!r}")
-    return pts
-
-
 def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
     """Errors of the clairvoyant greedy sampler at each checkpoint.
 
@@ -51,8 +44,9 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
     ----------
     image : (M, N, 3) float32 ndarray
         The reference work image, read directly.
-    checkpoints : sequence of float
-        Percentages of the work-image pixels, in ``(0, 100]``.
+    checkpoints : str or sequence of float
+        Percentages of the work-image pixels, in ``(0, 100]``
+        (:func:`bench.config.parse_checkpoints`).
     rounds : int, keyword-only
         Equal batches from the starting grid to the largest checkpoint; more
         rounds are greedier (200 and 400 differ by 0.0006 in rel L1 at 6 % on
@@ -69,6 +63,7 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
         image's ``rel_l1`` and ``rel_l2``. A checkpoint below the starting
         grid is scored on the first ``n`` pixels of the grid in raster order.
     """
+    from bench.config import parse_checkpoints
     from bench.metrics import compute_metrics
     from bench.runner import output_image
     from oracle.reconstruct import linear_fill
@@ -82,7 +77,7 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
         raise ValueError(f"rounds must be a positive integer, got {rounds!r}")
     if int(grid) != grid or grid < 1:
         raise ValueError(f"grid must be a positive integer, got {grid!r}")
-    pts = _check_checkpoints(checkpoints)
+    pts = parse_checkpoints(checkpoints)
     H, W = img.shape[:2]
     total = H * W
     target = {p: min(total, max(1, int(round(p / 100 * total)))) for p in pts}
@@ -109,13 +104,15 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
     mask = start.copy()
     n_max = target[later[-1]]
     batch = max(1, -(-(n_max - n0) // int(rounds)))
+    n = n0
     for p in later:
-        while mask.sum() < target[p]:
+        while n < target[p]:
             r, c = np.nonzero(mask)
             err = np.abs(linear_fill(r, c, img[r, c], (H, W)) - img).sum(axis=-1)
             err[mask] = -1.0
-            k = int(min(batch, target[p] - r.size))
+            k = int(min(batch, target[p] - n))
             mask.ravel()[np.argpartition(err.ravel(), -k)[-k:]] = True
+            n += k
         out.append(score(mask, p))
     return out
 
@@ -137,16 +134,6 @@ def _dcm_series(ref, checkpoints, *, scale):
     return out
 
 
-def _floor(ref, *, scale):
-    from bench.metrics import noise_floor
-    from bench.runner import output_image
-
-    if ref.halves is None:
-        return None
-    halves = np.stack([output_image(ref.halves[k], scale=scale) for k in range(2)])
-    return noise_floor(output_image(ref.radiance, scale=scale), halves, names=_METRICS)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", action="append", help="built-in name or .exr/.xml path (repeatable; default office, museum)")
@@ -155,10 +142,11 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=200)
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
-    from bench.runner import _scale_of, atomic_write_text, load_reference, resolve_scene
+    from bench.config import parse_checkpoints
+    from bench.runner import atomic_write_text, load_reference, reference_floor, resolve_scene, scale_of
 
     try:
-        pts = _check_checkpoints(float(x) for x in args.checkpoints.split(",") if x.strip())
+        pts = parse_checkpoints(args.checkpoints)
     except ValueError as e:
         ap.error(f"--checkpoints: {e}")
     if args.rounds < 1:
@@ -170,14 +158,14 @@ def main(argv=None):
     rows = []
     for src in sources:
         ref, _ = load_reference(src, progress=True)
-        scale = _scale_of(ref)
+        scale = scale_of(ref)
         H, W = ref.shape
         print(f"{src.label} ({H}x{W} work px, output / {scale}): clairvoyant greedy, {args.rounds} rounds ...",
               file=sys.stderr, flush=True)
         clair = clairvoyant_series(ref.radiance, pts, rounds=args.rounds, scale=scale)
         print(f"{src.label}: DCM (seed 0) ...", file=sys.stderr, flush=True)
         dcm = _dcm_series(ref, pts, scale=scale)
-        floor = _floor(ref, scale=scale)
+        floor = reference_floor(ref, scale=scale, names=_METRICS)
         fl = "n/a" if floor is None else f"{floor['rel_l1']:.4f} / {floor['rel_l2']:.4f}"
         print(f"\n{src.label}, {H}x{W}, noise floor (rel L1 / L2) {fl}")
         print(f"{'pct':>5}  {'clairvoyant L1 / L2':>20}  {'dcm L1 / L2':>16}  dcm / clairvoyant (L1)")
