@@ -39,11 +39,11 @@ import heapq
 import numpy as np
 
 from oracle.protocol import Sampler, SamplerError
+from oracle.stats import LUMA_709
 from oracle.reconstruct import linear_fill
 
 __all__ = ["corner_contrast", "AdaptiveSampler"]
 
-_LUMA = np.array([0.2126, 0.7152, 0.0722], np.float32)
 _BATCH = 64
 
 
@@ -70,7 +70,7 @@ def corner_contrast(corners, *, contrast="mitchell", thresholds=(0.4, 0.3, 0.6),
     """
     v = np.asarray(corners, dtype=np.float32)
     if contrast == "luminance":
-        v = (v @ _LUMA)[..., None]
+        v = (v @ LUMA_709)[..., None]
         thr = np.array([ty], np.float32)
     else:
         thr = np.asarray(thresholds, np.float32)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from oracle.exr import read_and_inspect
-from oracle.tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
+from oracle.io.exr import read_and_inspect
+from .tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
 
 HELP = "describe a reference EXR (channels, size, value range, NaN/Inf) and write PNG previews"
 

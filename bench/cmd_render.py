@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def register(subparsers):
-    from oracle.scenes import QUALITY
+    from oracle.rendering.scenes import QUALITY
 
     p = subparsers.add_parser("scenes", help="list the built-in scenes and quality presets",
                               description="List the built-in scenes and the quality presets.")
@@ -28,7 +28,7 @@ def register(subparsers):
 
 
 def run_scenes(args):
-    from oracle.scenes import QUALITY, scene_info
+    from oracle.rendering.scenes import QUALITY, scene_info
 
     print("scenes:")
     for name, desc in scene_info():
@@ -42,7 +42,7 @@ def run_scenes(args):
 
 
 def run_render(args):
-    from oracle.render import get_reference
+    from oracle.rendering.render import get_reference
 
     if args.spp is not None and (args.spp < 2 or args.spp % 2):
         raise ValueError(f"--spp must be an even integer >= 2 (the reference is two halves), got {args.spp}")

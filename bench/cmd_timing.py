@@ -73,7 +73,7 @@ def _scene_arg(text, quality):
 
 
 def timing_command(args):
-    from oracle.scenes import resolve_quality
+    from oracle.rendering.scenes import resolve_quality
 
     from . import registry
     from .timing import TARGET_RATIO, TARGET_REL_L1, time_scene, write_timing
@@ -112,7 +112,7 @@ def _budgets(text):
 
 
 def equal_cost_command(args):
-    from oracle.scenes import resolve_quality
+    from oracle.rendering.scenes import resolve_quality
 
     from . import plots
     from .equal_cost import (check_budgets, check_relocation_specs, default_samplers, equal_cost_figures, get_stack,
@@ -136,7 +136,7 @@ def equal_cost_command(args):
     floor = None
     scale = int(resolve_quality(args.quality)["scale"])
     try:
-        from oracle.render import get_reference
+        from oracle.rendering.render import get_reference
 
         ref, _ = get_reference(scene, quality=args.quality, spp=stack.meta.get("reference_spp"), progress=False)
         if ref.radiance.shape == stack.reference.shape:

@@ -139,7 +139,7 @@ def _str_list(name, value):
 
 
 def _validated(fields):
-    from oracle.scenes import QUALITY
+    from oracle.rendering.scenes import QUALITY
 
     quality = fields.get("quality", "default")
     if quality not in QUALITY:

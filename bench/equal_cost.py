@@ -29,7 +29,7 @@ rows follow :data:`bench.runner.COLUMNS` with these meanings:
   of producing the image.
 
 Stacks of built-in scenes are rendered once and cached beside the reference
-cache (``oracle.cache.cache_dir() / "stacks"``).
+cache (``oracle.io.cache.cache_dir() / "stacks"``).
 """
 
 from __future__ import annotations
@@ -46,8 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
-from oracle.cache import file_lock
-from oracle.noisy import NoisyStack, NoisyStackOracle, read_stack, render_stack, write_stack
+from oracle.io.cache import file_lock
+from oracle.noisy import NoisyStack, NoisyStackOracle, read_stack, write_stack
+from oracle.rendering.stack import render_stack
 
 from . import registry
 from .layout import RunLayout
@@ -102,7 +103,7 @@ def allpixel_levels(passes):
 # -- the stack cache ---------------------------------------------------------------------------------------------
 def stack_key(scene, *, quality="default", passes=8, spp_per_pass=4, reference_spp=None, seed=0):
     """Cache key of a built-in scene's noisy stack: the reference's key plus the passes' settings."""
-    from oracle.render import reference_key
+    from oracle.rendering.render import reference_key
 
     key = reference_key(scene, quality=quality, spp=reference_spp, seed=seed)
     key.update(kind="noisy stack", passes=int(passes), spp_per_pass=int(spp_per_pass))
@@ -127,7 +128,7 @@ def get_stack(scene, *, quality="default", passes=8, spp_per_pass=4, reference_s
         preset's, so the reference cache is reused.
     seed : int
     cache_dir : str or Path, optional
-        Default ``oracle.cache.cache_dir() / "stacks"``.
+        Default ``oracle.io.cache.cache_dir() / "stacks"``.
     progress : bool
 
     Returns
@@ -136,9 +137,9 @@ def get_stack(scene, *, quality="default", passes=8, spp_per_pass=4, reference_s
     path : Path
         The cached stack file.
     """
-    from oracle.cache import cache_dir as default_dir
-    from oracle.cache import cache_paths
-    from oracle.scenes import resolve_quality
+    from oracle.io.cache import cache_dir as default_dir
+    from oracle.io.cache import cache_paths
+    from oracle.rendering.scenes import resolve_quality
 
     for name, v in (("passes", passes), ("spp_per_pass", spp_per_pass)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:

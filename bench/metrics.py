@@ -31,6 +31,8 @@ import os
 
 import numpy as np
 
+from oracle.stats import REC709_WEIGHTS
+
 __all__ = [
     "RELMSE_EPS",
     "METRICS",
@@ -52,7 +54,6 @@ __all__ = [
 # is the convention of the adaptive-sampling literature (e.g. Rousselle et al.
 # 2011) and keeps near-black pixels from dominating the mean.
 RELMSE_EPS = 1e-2
-_REC709 = np.array([0.2126, 0.7152, 0.0722])
 
 
 def _check_image(name, image):
@@ -96,7 +97,8 @@ def luminance(image):
     y : (M, N) ndarray
     """
     arr = np.asarray(image)
-    return arr[..., 0] * 0.2126 + arr[..., 1] * 0.7152 + arr[..., 2] * 0.0722
+    wr, wg, wb = REC709_WEIGHTS
+    return arr[..., 0] * wr + arr[..., 1] * wg + arr[..., 2] * wb
 
 
 def exposure_scale(reference, *, percentile=99.0):

@@ -57,7 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oracle.cache import file_lock
+from oracle.io.cache import file_lock
 from oracle.core import PixelOracle, Reference
 
 from . import registry
@@ -102,7 +102,7 @@ _DEFAULT_SCALE = 3
 class SceneSource:
     """Where a scene's reference comes from.
 
-    ``kind`` is ``"builtin"`` (a name of ``oracle.scenes.SCENES``), ``"xml"``
+    ``kind`` is ``"builtin"`` (a name of ``oracle.rendering.scenes.SCENES``), ``"xml"``
     (a Mitsuba scene file), ``"exr"`` (a reference EXR) or ``"object"`` (a
     :class:`~oracle.core.Reference` given in-process).
     """
@@ -145,7 +145,7 @@ def resolve_scene(scene, *, quality="default"):
             raise OSError(f"scene file {text!r} does not exist")
         kind = "xml" if low.endswith(".xml") else "exr"
         return SceneSource(path.stem, kind, str(path.resolve()), quality if kind == "xml" else "file")
-    from oracle.scenes import SCENES
+    from oracle.rendering.scenes import SCENES
 
     if text not in SCENES:
         raise ValueError(f"unknown scene {text!r}; valid scenes: {', '.join(SCENES)} (or a .xml or .exr file)")
@@ -176,11 +176,11 @@ def load_reference(source, *, progress=True):
     if source.kind == "object":
         ref, path = source.value, None
     elif source.kind == "exr":
-        from oracle.exr import read_reference
+        from oracle.io.exr import read_reference
 
         ref, path = read_reference(source.value), Path(source.value)
     else:
-        from oracle.render import get_reference
+        from oracle.rendering.render import get_reference
 
         ref, path = get_reference(source.value, quality=source.quality, progress=progress)
     ref.require_finite(what=f"scene {source.label!r}")

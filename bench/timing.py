@@ -7,7 +7,7 @@ In one process and for each scene:
    renderer uses (``volpath`` for the window-lit built-in scenes; the live
    oracle gets the same one), in passes of powers of four
    of at most ``chunk_spp`` spp (64, as the reference renderer);
-2. DCM on a :class:`~oracle.live.LiveMitsubaOracle` at the same spp,
+2. DCM on a :class:`~oracle.rendering.live.LiveMitsubaOracle` at the same spp,
    rendering only the pixels it asks for, stopped exactly when it records the
    stage mark (default ``end_4x4_blocks``): the mark is observed as DCM sets
    it, so no pixel after it is traced;
@@ -122,9 +122,9 @@ def _floor(scene, quality, work_shape, spp, full_out, scale):
     noise; this is the scale below which DCM's error cannot be told from it.
     Nothing is rendered: only an existing cache entry is read.
     """
-    from oracle.cache import cache_paths
-    from oracle.exr import read_reference
-    from oracle.render import reference_key
+    from oracle.io.cache import cache_paths
+    from oracle.io.exr import read_reference
+    from oracle.rendering.render import reference_key
 
     from .metrics import rel_l1
     from .runner import output_image
@@ -152,7 +152,7 @@ def _full_render(mscene, sensor, integrator, spp, *, seed, chunk_spp):
     """Mean of a full render at ``spp`` in passes of at most ``chunk_spp``; returns (image, seconds)."""
     import mitsuba as mi
 
-    from oracle.live import derive_seed
+    from oracle.stats import derive_seed
 
     acc = None
     t0 = time.perf_counter()
@@ -221,9 +221,9 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     import mitsuba as mi
 
     from oracle.core import PixelOracle, Reference
-    from oracle.lines import line_buffer
-    from oracle.live import LiveMitsubaOracle, scene_parts, trace_pixels
-    from oracle.scenes import resolve_quality
+    from oracle.rendering.lines import line_buffer
+    from oracle.rendering.live import LiveMitsubaOracle, scene_parts, trace_pixels
+    from oracle.rendering.scenes import resolve_quality
 
     from . import registry
     from .metrics import rel_l1

@@ -16,7 +16,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-_LR, _LG, _LB = 0.2126, 0.7152, 0.0722
+from oracle.stats import REC709_WEIGHTS
+
+_LR, _LG, _LB = REC709_WEIGHTS
 _EPS = 1e-9
 
 

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from oracle.stats import LUMA_709
+
 from . import _kernels as K
 
 __all__ = ["LUMA", "boundary_pixels", "boundary_values"]
 
 #: Rec. 709 luminance weights used by every DCM test.
-LUMA = np.array([0.2126, 0.7152, 0.0722], np.float32)
+LUMA = LUMA_709
 
 
 def boundary_pixels(r0, r1, c0, c1):

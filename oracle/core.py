@@ -15,21 +15,10 @@ import time
 
 import numpy as np
 
-from .tonemap import LUMA_709
+from .errors import BudgetExceeded, InvalidReference, OracleError
+from .stats import LUMA_709
 
 __all__ = ["Reference", "PixelOracle", "OracleError", "BudgetExceeded", "InvalidReference"]
-
-
-class OracleError(ValueError):
-    """A request the oracle refuses (bad coordinates, evaluation while frozen)."""
-
-
-class BudgetExceeded(OracleError):
-    """A request would evaluate more new pixels than the current limit allows."""
-
-
-class InvalidReference(ValueError):
-    """A reference image that cannot be used (wrong shapes, non-finite radiance)."""
 
 
 @dataclasses.dataclass

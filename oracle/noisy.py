@@ -12,24 +12,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 from .core import BudgetExceeded, InvalidReference, OracleError, PixelOracle, Reference
-from .exr import write_exr_atomic
-from .live import LUMINANCE_WEIGHTS, ci_half_width, derive_seed, doubling_levels, primary_ids, scene_parts
+from .io.exr import write_exr_atomic
+from .stats import LUMA_709_F64, ci_half_width, doubling_levels
 
 __all__ = [
     "NoisyStack",
     "NoisyStackOracle",
     "write_stack",
     "read_stack",
-    "render_stack",
     "ci_passes",
-    "LUMINANCE_WEIGHTS",
 ]
 
 _FORMAT = "dcm-bench noisy stack 1"
@@ -459,7 +455,7 @@ class NoisyStackOracle(PixelOracle):
             if cv < 2:
                 continue
             sel = c == cv
-            y = self._passes[: int(cv), rows[sel], cols[sel]].astype(np.float64) @ LUMINANCE_WEIGHTS
+            y = self._passes[: int(cv), rows[sel], cols[sel]].astype(np.float64) @ LUMA_709_F64
             out[sel] = (y.std(axis=0, ddof=1) / np.sqrt(cv)).astype(np.float32)
         return out
 
@@ -493,141 +489,7 @@ class NoisyStackOracle(PixelOracle):
         flat = rows_v * self.shape[1] + cols_v
         uniq, inv = np.unique(flat, return_inverse=True)
         r, q = np.divmod(uniq, self.shape[1])
-        Y = self._passes[: int(c_max), r, q] @ LUMINANCE_WEIGHTS
+        Y = self._passes[: int(c_max), r, q] @ LUMA_709_F64
         conf = ci_passes(Y, c_min=c_min, c_max=c_max, rel_ci=rel_ci, eps=eps, level=level)[inv]
         rgb, ids = self.evaluate(rows_v, cols_v, confidence=conf)
         return rgb, ids, conf
-
-
-# -- rendering a stack --------------------------------------------------------------------
-def _film_dict(d):
-    """The film sub-dict of a Mitsuba scene dict (the first sensor's)."""
-    for v in d.values():
-        if isinstance(v, dict) and isinstance(v.get("film"), dict):
-            return v["film"]
-    raise ValueError("scene dict has no sensor with a 'film' entry")
-
-
-def _copy_dicts(d):
-    """Copy the nested dicts of a scene dict; leaves (Mitsuba transforms, arrays) are shared, not copied."""
-    return {k: _copy_dicts(v) if isinstance(v, dict) else v for k, v in d.items()}
-
-
-def _prepare_dict(d, work_shape):
-    d = _copy_dicts(d)
-    film = _film_dict(d)
-    if work_shape is not None:
-        film["height"], film["width"] = int(work_shape[0]), int(work_shape[1])
-    # Box filter: one work pixel is the mean of its own samples, as in the live oracle.
-    film["rfilter"] = {"type": "box"}
-    return d
-
-
-def _load_mitsuba(scene, work_shape):
-    """A Mitsuba dict or loaded scene -> (scene, sensor, integrator); dicts get the work shape and a box filter."""
-    import mitsuba as mi
-
-    if isinstance(scene, dict):
-        if mi.variant() is None:
-            from .render import variant
-
-            variant()
-        scene = mi.load_dict(_prepare_dict(scene, work_shape), optimize=False)
-    if not isinstance(scene, mi.Scene):
-        raise TypeError(
-            "scene must be a built-in scene name, a Mitsuba XML path, a SceneDesc, a Mitsuba scene dict "
-            f"or a loaded mitsuba Scene, got {type(scene).__name__}"
-        )
-    sensor = scene.sensors()[0]
-    W, H = (int(v) for v in sensor.film().crop_size())
-    if work_shape is not None and (H, W) != tuple(int(s) for s in work_shape):
-        raise ValueError(f"work_shape {tuple(work_shape)} does not match the scene's film {H}x{W}")
-    return scene, sensor, scene.integrator()
-
-
-def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per_pass=4, reference_spp=1024,
-                 seed=0, cache_dir=None, progress=True):
-    """Render K independent noisy passes and a converged reference with Mitsuba.
-
-    Parameters
-    ----------
-    scene : str, Path, SceneDesc, dict or mitsuba.Scene
-        A built-in scene name, Mitsuba XML file or ``SceneDesc`` (rendered
-        through :mod:`oracle.render`, whose cached reference at
-        ``reference_spp`` supplies the converged image, ids and lines); a
-        Mitsuba scene dict (its film is resized to ``work_shape`` and given a
-        box filter); or a scene loaded with ``optimize=False`` (used as is; a
-        box ``rfilter`` keeps the passes pixel-independent).
-    work_shape : (2,) tuple of int, optional
-        ``(rows, cols)``; default the ``quality`` preset's for named scenes.
-    quality : {'ci', 'default', 'paper'}
-        Preset of named scenes.
-    passes : int
-        K, number of independent passes.
-    spp_per_pass : int
-        n, samples per pixel of each pass.
-    reference_spp : int
-        Samples per pixel of the converged reference (scoring only; even for named scenes).
-    seed : int
-        Pass ``k`` uses a seed derived from ``(seed, k)``, independent of the reference's.
-    cache_dir : str or Path, optional
-        Reference cache of :func:`oracle.render.get_reference` (named scenes).
-    progress : bool
-        Print one line per pass to stderr.
-
-    Returns
-    -------
-    stack : NoisyStack
-        ``ids`` are primary-hit object ids at pixel centres; ``lines`` only for named scenes.
-    """
-    import mitsuba as mi
-
-    passes, spp_per_pass, reference_spp = int(passes), int(spp_per_pass), int(reference_spp)
-    for name, v in (("passes", passes), ("spp_per_pass", spp_per_pass), ("reference_spp", reference_spp)):
-        if v < 1:
-            raise ValueError(f"{name} must be >= 1, got {v}")
-    named = not (isinstance(scene, dict) or (mi.variant() is not None and isinstance(scene, mi.Scene)))
-    if named:
-        from . import render
-
-        mscene, sensor, integrator, table, desc = scene_parts(scene, quality=quality, work_shape=work_shape)
-        work_shape = tuple(desc.work_shape)
-    else:
-        mscene, sensor, integrator = _load_mitsuba(scene, work_shape)
-        table = None
-    W, H = (int(v) for v in sensor.film().crop_size())
-    out = np.empty((passes, H, W, 3), np.float32)
-    times = []
-    for k in range(passes):
-        t0 = time.perf_counter()
-        img = mi.render(mscene, sensor=sensor, integrator=integrator, spp=spp_per_pass, seed=derive_seed(seed, k))
-        out[k] = np.asarray(img, dtype=np.float32)[..., :3]
-        times.append(time.perf_counter() - t0)
-        if progress:
-            print(f"render_stack: pass {k + 1}/{passes} at {spp_per_pass} spp, {times[-1]:.2f} s", file=sys.stderr)
-    t0 = time.perf_counter()
-    lines = None
-    meta = {}
-    if named:
-        ref_obj, _ = render.get_reference(scene, quality=quality, spp=reference_spp, seed=seed,
-                                          work_shape=work_shape, cache_dir=cache_dir, progress=progress)
-        ref, ids, lines, meta = ref_obj.radiance, ref_obj.ids, ref_obj.lines, dict(ref_obj.meta)
-    else:
-        ref = np.asarray(mi.render(mscene, sensor=sensor, integrator=integrator, spp=reference_spp,
-                                   seed=derive_seed(seed, 1 << 30)), np.float32)[..., :3]
-        rr, cc = np.divmod(np.arange(H * W), W)
-        ids = primary_ids(mscene, rr, cc, sensor=sensor, id_table=table).reshape(H, W)
-        meta["renderer"] = f"mitsuba {mi.__version__} {mi.variant()}"
-    t_ref = time.perf_counter() - t0
-    if progress:
-        print(f"render_stack: reference at {reference_spp} spp, {t_ref:.2f} s", file=sys.stderr)
-    meta.update({
-        "seed": int(seed),
-        "spp": reference_spp,
-        "reference_spp": reference_spp,
-        "rfilter": str(sensor.film().rfilter()).split("[")[0].strip(),
-        "pass_time_s": times,
-        "reference_time_s": t_ref,
-    })
-    meta.setdefault("scene", "")
-    return NoisyStack(out, spp_per_pass, ref, ids=ids, lines=lines, meta=meta)

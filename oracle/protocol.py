@@ -10,11 +10,9 @@ import abc
 
 import numpy as np
 
+from .errors import SamplerError
+
 __all__ = ["Sampler", "Reconstructor", "SamplerError"]
-
-
-class SamplerError(ValueError):
-    """A sampler was configured or bound with input it cannot use."""
 
 
 class Sampler(abc.ABC):

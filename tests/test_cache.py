@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from oracle import Reference
-from oracle.cache import cache_dir, cache_paths, cached_reference, key_digest
+from oracle.io.cache import cache_dir, cache_paths, cached_reference, key_digest
 
 KEY = {"scene": "cornell", "width": 12, "height": 9, "spp": 4, "seed": 1, "renderer": "mitsuba 3.9.1"}
 

@@ -9,7 +9,7 @@ import pytest
 
 from bench.benchmarks.clairvoyant import clairvoyant_series, main
 from bench.registry import sampler_names
-from oracle.exr import write_reference
+from oracle.io.exr import write_reference
 from oracle.reconstruct import linear_fill
 
 from _synth import scene_like

@@ -54,7 +54,7 @@ def test_unwritable_output_directory(tmp_path, capsys, tiny_exr):
 
 def test_reference_with_nan_is_refused_with_the_readers_message(tmp_path, capsys):
     from oracle.core import Reference
-    from oracle.exr import write_reference
+    from oracle.io.exr import write_reference
 
     ref = tiny_reference()
     rad = ref.radiance.copy()

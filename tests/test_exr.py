@@ -11,7 +11,7 @@ import OpenEXR
 import pytest
 
 from oracle import Reference
-from oracle.exr import FORMAT, MAX_VALUES, ExrError, inspect_exr, read_header, read_reference, write_reference
+from oracle.io.exr import FORMAT, MAX_VALUES, ExrError, inspect_exr, read_header, read_reference, write_reference
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "openexr-images"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"third-party EXR data not found at {DATA}")
@@ -412,7 +412,7 @@ def test_library_failures_become_one_error_and_print_nothing(tmp_path, capfd):
 FUZZ_SCRIPT = r"""
 import sys, numpy as np
 from pathlib import Path
-from oracle.exr import ExrError, read_reference
+from oracle.io.exr import ExrError, read_reference
 base = Path(sys.argv[1]).read_bytes()
 rng = np.random.default_rng(int(sys.argv[2]))
 out = Path(sys.argv[3])

@@ -5,8 +5,8 @@ import pytest
 import scipy.ndimage as ndi
 import trimesh
 
-from oracle import lines as L
-from oracle.scenes import SCENES, Camera, SceneDesc, SceneObject, build_scene, diffuse
+from oracle.rendering import lines as L
+from oracle.rendering.scenes import SCENES, Camera, SceneDesc, SceneObject, build_scene, diffuse
 
 CI = (96, 144)
 
@@ -187,7 +187,7 @@ def test_crease_threshold_controls_creases(cube_lines):
 
 
 def test_pyrender_compat_is_explicit():
-    from oracle import _pyrender_compat as compat
+    from oracle.rendering import _pyrender_compat as compat
 
     pr = compat.pyrender()
     assert compat.platform() in ("osmesa", "egl") or compat.platform()
@@ -200,7 +200,7 @@ def test_pyrender_compat_is_explicit():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SCENES)
 def test_raster_ids_match_mitsuba_centre_rays(name):
-    from oracle.render import make_sensor, primary_hits, to_mitsuba
+    from oracle.rendering.render import make_sensor, primary_hits, to_mitsuba
 
     desc = build_scene(name, work_shape=CI)
     scene, table = to_mitsuba(desc)

@@ -13,7 +13,7 @@ from oracle import BudgetExceeded, OracleError
 
 mi = pytest.importorskip("mitsuba")
 
-from oracle.live import LiveMitsubaOracle, primary_ids, trace_pixels  # noqa: E402
+from oracle.rendering.live import LiveMitsubaOracle, primary_ids, trace_pixels  # noqa: E402
 
 H, W = 12, 16
 
@@ -44,7 +44,7 @@ def box_scene(height=H, width=W):
 
 def _set_variant():
     """The project's own choice: llvm_ad_rgb with libLLVM >= 19, else scalar_rgb (never skips)."""
-    from oracle.render import variant
+    from oracle.rendering.variant import variant
 
     variant()
 
@@ -180,7 +180,7 @@ def test_ctrl_c_keeps_committed_batches_and_never_half_commits(scene, ctrl_c_rai
     import os
     import signal
 
-    from oracle.live import _sigint_deferred
+    from oracle.rendering.live import _sigint_deferred
 
     def ctrl_c_after_first(oracle, info):
         if info["batch"] == 0:
@@ -254,7 +254,7 @@ mi.set_variant("scalar_rgb")
 sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[2])
 from test_live import box_scene
-from oracle.live import LiveMitsubaOracle
+from oracle.rendering.live import LiveMitsubaOracle
 scene = mi.load_dict(box_scene(3, 4), optimize=False)
 o = LiveMitsubaOracle(scene, spp=4, seed=1)
 rows, cols = np.divmod(np.arange(12), 4)
@@ -276,7 +276,7 @@ def test_scalar_variant_fallback_works():
 
 
 def test_builtin_scene_matches_the_reference_renderer(scene):
-    render = pytest.importorskip("oracle.render")
+    render = pytest.importorskip("oracle.rendering.render")
     shape, spp = (48, 72), 32
     oracle = LiveMitsubaOracle.for_scene("cornell", work_shape=shape, spp=spp, seed=1)
     assert oracle.shape == shape and oracle.lines is not None and oracle.lines.shape == shape

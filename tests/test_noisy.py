@@ -5,7 +5,8 @@ import pytest
 
 from bench import registry
 from oracle import BudgetExceeded, InvalidReference, OracleError
-from oracle.noisy import NoisyStack, NoisyStackOracle, ci_passes, read_stack, render_stack, write_stack
+from oracle.noisy import NoisyStack, NoisyStackOracle, ci_passes, read_stack, write_stack
+from oracle.rendering.stack import render_stack
 
 SIGMA = 0.2
 
@@ -273,7 +274,7 @@ def llvm():
     """Selects the project's Mitsuba variant: llvm_ad_rgb with libLLVM >= 19, else scalar_rgb."""
     import mitsuba as mi
 
-    from oracle.render import variant
+    from oracle.rendering.variant import variant
 
     variant()
     return mi
@@ -300,7 +301,7 @@ def test_render_stack_from_a_mitsuba_dict(llvm, tmp_path):
 
 
 def test_render_stack_of_a_builtin_scene_uses_the_cached_reference(llvm, tmp_path):
-    render = pytest.importorskip("oracle.render")
+    render = pytest.importorskip("oracle.rendering.render")
     shape = (24, 36)
     stack = render_stack("cornell", work_shape=shape, passes=3, spp_per_pass=2, reference_spp=16, seed=4,
                          cache_dir=tmp_path, progress=False)
@@ -313,13 +314,13 @@ def test_render_stack_of_a_builtin_scene_uses_the_cached_reference(llvm, tmp_pat
 
 
 def test_render_stack_by_name_needs_no_variant_set_first(tmp_path):
-    pytest.importorskip("oracle.render")
+    pytest.importorskip("oracle.rendering.render")
     import subprocess
     import sys
     from pathlib import Path
 
     code = (
-        "import sys; from oracle.noisy import render_stack; "
+        "import sys; from oracle.rendering.stack import render_stack; "
         "s = render_stack('cornell', work_shape=(6, 9), passes=1, spp_per_pass=1, reference_spp=2, "
         "cache_dir=sys.argv[1], progress=False); print(s.passes.shape)"
     )

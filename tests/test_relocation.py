@@ -9,7 +9,7 @@ from bench import registry
 from oracle.core import OracleError, PixelOracle
 from oracle.protocol import SamplerError
 from oracle.noisy import NoisyStack, NoisyStackOracle, ci_passes
-from oracle.live import LUMINANCE_WEIGHTS
+from oracle.stats import LUMA_709_F64 as LUMINANCE_WEIGHTS
 
 from _synth import scene_like
 

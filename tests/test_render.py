@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oracle import render as R
-from oracle.scenes import SCENES, build_scene
+from oracle.rendering import render as R
+from oracle.rendering.scenes import SCENES, build_scene
 
 CI = (96, 144)
 CBOX = Path(__file__).resolve().parents[2] / "shared" / "data" / "mitsuba-data" / "scenes" / "cbox" / "cbox.xml"
@@ -94,7 +94,7 @@ def test_ids_are_the_objects_centre_rays_hit(name):
 @pytest.mark.slow
 @pytest.mark.skipif(not CBOX.is_file(), reason="third-party data ../shared/data/mitsuba-data is absent")
 def test_render_user_xml():
-    from oracle.lines import raster_ids
+    from oracle.rendering.lines import raster_ids
 
     ref = R.render_reference(str(CBOX), quality="ci", spp=2, work_shape=(48, 48), progress=False)
     assert ref.radiance.shape == (48, 48, 3) and ref.meta["scene"] == "cbox"
@@ -165,7 +165,7 @@ def test_scalar_fallback_gives_the_same_ids(tmp_path):
 
     code = (
         "import json, sys, numpy as np\n"
-        "from oracle import render as R\n"
+        "from oracle.rendering import render as R\n"
         "ref = R.render_reference('cornell', quality='ci', spp=2, work_shape=(24, 36), progress=False)\n"
         "np.save(sys.argv[1], ref.ids)\n"
         "print(json.dumps({'renderer': ref.meta['renderer'], 'mean': float(ref.radiance.mean())}))\n"

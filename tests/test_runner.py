@@ -59,7 +59,7 @@ def tiny_reference(shape=SHAPE, *, seed=0):
 
 
 def write_exr(path, ref):
-    from oracle.exr import write_reference
+    from oracle.io.exr import write_reference
 
     write_reference(path, ref)
     return path

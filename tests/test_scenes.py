@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oracle.scenes import QUALITY, SCENES, Camera, build_scene, load_xml, scene_info
+from oracle.rendering.scenes import QUALITY, SCENES, Camera, build_scene, load_xml, scene_info
 
 CBOX = Path(__file__).resolve().parents[2] / "shared" / "data" / "mitsuba-data" / "scenes" / "cbox" / "cbox.xml"
 
@@ -79,7 +79,7 @@ def test_material_variety():
 def test_camera_look_at_matches_mitsuba():
     import mitsuba as mi
 
-    from oracle.render import variant
+    from oracle.rendering.variant import variant
 
     variant()
     origin, target, up = (1.0, 2.0, 3.0), (-0.5, 0.2, 0.1), (0.0, 1.0, 0.0)

@@ -136,12 +136,12 @@ def _mitsuba_time(rows, cols, shape, *, scene, spp, spp_measure):
     Rendering at the reference spp would take minutes on two cores, so both
     timings are taken at ``spp_measure`` and scaled linearly in spp (path
     tracing cost is linear in the sample count): ``mi.render`` of the full
-    frame scaled by ``n / (H W)``, and ``oracle.live.trace_pixels`` of exactly
+    frame scaled by ``n / (H W)``, and ``oracle.rendering.live.trace_pixels`` of exactly
     these pixels.
     """
     import mitsuba as mi
 
-    from oracle.live import scene_parts, trace_pixels
+    from oracle.rendering.live import scene_parts, trace_pixels
 
     mscene, sensor, integ, _, desc = scene_parts(scene, work_shape=shape)
     H, W = shape
@@ -193,7 +193,7 @@ def main(argv=None):
     print(f"CPU time (process): run {cpu * 1e3:.1f} ms incl. oracle, reconstruct {rec_cpu * 1e3:.1f} ms")
     if args.no_render:
         return 0
-    from oracle.scenes import resolve_quality
+    from oracle.rendering.scenes import resolve_quality
 
     spp = int(args.spp or resolve_quality("paper")["spp"])
     rows, cols = np.nonzero(s.oracle.mask)

@@ -48,7 +48,7 @@ def noise_floor(ref, *, scale=3):
 
 def gallery_image(ref):
     """(H, 2W + 4, 3) uint8: tone-mapped radiance, a white gap, black lines on white."""
-    from oracle.tonemap import tonemap_srgb
+    from ..tonemap import tonemap_srgb
 
     rgb = tonemap_srgb(ref.radiance)
     lines = np.where(ref.lines[..., None], 0, 255).astype(np.uint8).repeat(3, axis=2)
@@ -59,8 +59,8 @@ def gallery_image(ref):
 def main(argv=None):
     from PIL import Image
 
-    from oracle.render import get_reference, render_reference
-    from oracle.scenes import SCENES
+    from oracle.rendering.render import get_reference, render_reference
+    from oracle.rendering.scenes import SCENES
 
     ap = argparse.ArgumentParser(prog="scene_gallery", description=__doc__.splitlines()[0])
     ap.add_argument("out_dir", type=Path)

@@ -5,7 +5,7 @@ scrambled low-discrepancy samples) as two independent halves (different
 seeds, spp/2 each) whose mean is the reference; their difference measures
 the reference's own Monte Carlo noise. Ids, depth and shading normal come
 from one ray cast through each pixel centre, so ids are never blended across
-object edges. The visible-line buffer is rasterized by :mod:`oracle.lines`
+object edges. The visible-line buffer is rasterized by :mod:`oracle.rendering.lines`
 from the same scene description.
 """
 
@@ -13,67 +13,18 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from .core import Reference
+from ..core import Reference
+from ..stats import derive_seed
 from .scenes import SCENE_VERSION, SCENES, SceneDesc, build_scene, load_xml, resolve_quality
+from .variant import renderer_version, variant
 
 __all__ = ["variant", "renderer_version", "to_mitsuba", "make_sensor", "render_reference", "get_reference",
            "resolve_scene", "primary_hits", "reference_key"]
-
-_VARIANT = None
-
-# Dr.Jit's LLVM backend aborts the process on LLVM 15 and 16 (instruction selection of fminimum) and
-# rejects 14; 19 is the version measured to work (environment notes, sec. 2).
-_MIN_LLVM = (19,)
-
-# Renders are split into passes of at most this many spp so the progress bar moves.
-_PASS_SPP = 64
-
-
-def variant():
-    """Select the Mitsuba variant once per process and return its name.
-
-    ``llvm_ad_rgb`` when Dr.Jit's LLVM backend is present with libLLVM >= 19,
-    else ``scalar_rgb``. The environment variable ``DCM_BENCH_MITSUBA_VARIANT``
-    forces a variant.
-    """
-    global _VARIANT
-    if _VARIANT is not None:
-        return _VARIANT
-    import mitsuba as mi
-
-    forced = os.environ.get("DCM_BENCH_MITSUBA_VARIANT")
-    if forced:
-        if forced not in mi.variants():
-            raise ValueError(f"DCM_BENCH_MITSUBA_VARIANT={forced!r} is not a Mitsuba variant; "
-                             f"available: {', '.join(mi.variants())}")
-        chosen = forced
-    else:
-        chosen = "scalar_rgb"
-        try:
-            import drjit as dr
-
-            if "llvm_ad_rgb" in mi.variants() and dr.has_backend(dr.JitBackend.LLVM):
-                if tuple(dr.detail.llvm_version()) >= _MIN_LLVM:
-                    chosen = "llvm_ad_rgb"
-        except (ImportError, AttributeError, RuntimeError):
-            chosen = "scalar_rgb"
-    mi.set_variant(chosen)
-    _VARIANT = chosen
-    return chosen
-
-
-def renderer_version():
-    """E.g. ``'mitsuba 3.9.1 llvm_ad_rgb'``."""
-    import mitsuba as mi
-
-    return f"mitsuba {mi.__version__} {variant()}"
-
 
 def resolve_scene(scene, *, work_shape):
     """A :class:`SceneDesc` from a built-in name, a path to a Mitsuba XML file, or a SceneDesc."""
@@ -85,6 +36,10 @@ def resolve_scene(scene, *, work_shape):
     if s.lower().endswith(".xml"):
         return load_xml(s, work_shape=work_shape)
     raise ValueError(f"unknown scene {s!r}: expected one of {', '.join(SCENES)} or a Mitsuba .xml file")
+
+
+# Renders are split into passes of at most this many spp so the progress bar moves.
+_PASS_SPP = 64
 
 
 def _mesh(mi, obj):
@@ -186,10 +141,6 @@ def _chunks(n):
     if rest:
         out.append(rest)
     return out
-
-
-def _pass_seed(seed, half, k):
-    return int(np.random.SeedSequence([int(seed), int(half), int(k)]).generate_state(1)[0])
 
 
 def primary_hits(scene, sensor, table, work_shape):
@@ -315,7 +266,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
             acc = np.zeros(shape + (3,), np.float64)
             for k, n in enumerate(chunks):
                 sens = sensor if n % 4 == 0 else sensor_rest
-                img = mi.render(mscene, sensor=sens, integrator=integ, seed=_pass_seed(seed, half, k), spp=n)
+                img = mi.render(mscene, sensor=sens, integrator=integ, seed=derive_seed(seed, half, k), spp=n)
                 acc += np.array(img, dtype=np.float64)[..., :3] * n
                 bar.update(n)
             halves[half] = (acc / half_spp).astype(np.float32)
@@ -372,7 +323,7 @@ def get_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None
     path : Path
         The cached EXR file.
     """
-    from .cache import cached_reference
+    from ..io.cache import cached_reference
 
     key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape)
 

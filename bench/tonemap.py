@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["LUMA_709", "auto_exposure", "tonemap_srgb", "id_colours", "lines_image"]
+from oracle.stats import LUMA_709
 
-LUMA_709 = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+__all__ = ["auto_exposure", "tonemap_srgb", "id_colours", "lines_image"]
+
 
 
 def _check_rgb(radiance, name="radiance"):

@@ -2,8 +2,8 @@
 
 A :class:`SceneDesc` holds named triangle meshes with Mitsuba material and
 emitter specs, the non-shape emitters (sun and sky), and a camera. The
-Mitsuba conversion lives in :mod:`oracle.render` and the pyrender conversion
-in :mod:`oracle.lines`; both read the same vertex and face arrays, so the path
+Mitsuba conversion lives in :mod:`oracle.rendering.render` and the pyrender conversion
+in :mod:`oracle.rendering.lines`; both read the same vertex and face arrays, so the path
 tracer and the rasterizer see identical geometry.
 
 World frame: metres, +Y up (Mitsuba's sky models assume +Y is the zenith).
@@ -567,7 +567,7 @@ def load_xml(path, *, work_shape=None):
 
     Meshes are extracted with ``mi.traverse`` (vertex positions and faces, in
     world space) and the camera from the first sensor. Materials and lights
-    stay in the XML, which :mod:`oracle.render` loads itself.
+    stay in the XML, which :mod:`oracle.rendering.render` loads itself.
 
     Parameters
     ----------
@@ -580,7 +580,7 @@ def load_xml(path, *, work_shape=None):
     SceneDesc
         With ``xml_path`` set; object ``k`` is ``scene.shapes()[k]``.
     """
-    from .render import variant  # sets the Mitsuba variant once per process
+    from .variant import variant  # sets the Mitsuba variant once per process
 
     import mitsuba as mi
 

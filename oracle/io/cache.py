@@ -11,7 +11,6 @@ place with ``os.replace``, so a reader never sees a partial file.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -19,15 +18,9 @@ import re
 import warnings
 from pathlib import Path
 
-import numpy as np
-
-from .core import Reference
-from .exr import ExrError, _atomic_target, read_reference, write_reference
-
-try:  # POSIX; elsewhere the atomic replace alone keeps the cache consistent
-    import fcntl
-except ImportError:  # pragma: no cover
-    fcntl = None
+from ..core import Reference
+from .exr import ExrError, read_reference, write_reference
+from .files import atomic_write_text, file_lock, json_default
 
 __all__ = ["cache_dir", "key_digest", "cache_paths", "cached_reference"]
 
@@ -45,22 +38,12 @@ def cache_dir():
 _default_cache_dir = cache_dir  # the keyword argument of the same name shadows it below
 
 
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, (np.ndarray, tuple)):
-        return list(np.asarray(obj).tolist()) if isinstance(obj, np.ndarray) else list(obj)
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"value {obj!r} of type {type(obj).__name__} is not JSON-serialisable")
-
-
 def _canonical(key):
     if not isinstance(key, dict):
         raise ValueError(f"key must be a dict, got {type(key).__name__}")
     try:
         return json.dumps(key, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
-                          allow_nan=False, default=_json_default)
+                          allow_nan=False, default=json_default)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"key: {exc}") from None
 
@@ -76,20 +59,6 @@ def cache_paths(key, *, cache_dir=None):
     stem = re.sub(r"[^A-Za-z0-9._-]+", "_", str(key.get("scene", "ref"))).strip("._") or "ref"
     name = f"{stem[:64]}-{key_digest(key)[:16]}"
     return root / f"{name}.exr", root / f"{name}.json"
-
-
-@contextlib.contextmanager
-def file_lock(path):
-    """Hold an exclusive ``flock`` on ``path`` (created if missing) inside the block."""
-    if fcntl is None:  # pragma: no cover
-        yield
-        return
-    with open(path, "a+b") as fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 def _try_read(path):
@@ -140,13 +109,6 @@ def cached_reference(key, produce, *, cache_dir=None):
         produced = produce()
         if not isinstance(produced, Reference):
             raise TypeError(f"produce() must return a Reference, got {type(produced).__name__}")
-        tmp = _atomic_target(json_path)
-        try:
-            Path(tmp).write_text(json.dumps(json.loads(_canonical(key)), indent=2, sort_keys=True) + "\n")
-            os.replace(tmp, json_path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        atomic_write_text(json_path, json.dumps(json.loads(_canonical(key)), indent=2, sort_keys=True) + "\n")
         write_reference(exr_path, produced)
         return read_reference(exr_path, allow_nonfinite=True), exr_path

@@ -8,81 +8,20 @@ and the state can be saved and loaded to resume a run.
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
-import tempfile
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .core import BudgetExceeded, OracleError, PixelOracle, Reference
+from ..core import BudgetExceeded, OracleError, PixelOracle, Reference
+from ..io.files import atomic_save_npz
+from ..stats import LUMA_709_F64, ci_half_width, derive_seed, doubling_levels
 
-__all__ = ["LiveMitsubaOracle", "primary_ids", "trace_pixels", "scene_parts", "derive_seed", "ci_half_width",
-           "LUMINANCE_WEIGHTS"]
+__all__ = ["LiveMitsubaOracle", "primary_ids", "trace_pixels", "scene_parts"]
 
-#: Rec. 709 luminance weights of linear RGB; confidence-interval tests run on luminance.
-LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
-_LUM = LUMINANCE_WEIGHTS
 _STATE_FORMAT = 1
-
-
-def derive_seed(seed, *tags):
-    """A 32-bit Mitsuba seed derived from ``seed`` and integer tags (pass or batch index)."""
-    return int(np.random.SeedSequence([int(seed), *tags]).generate_state(1, np.uint32)[0])
-
-
-def ci_half_width(std, n, *, level=0.95):
-    """Student-t half-width ``t_{(1+level)/2, n-1} * std / sqrt(n)`` of a mean of ``n`` values (n >= 2)."""
-    from scipy import stats
-
-    n = np.asarray(n, np.float64)
-    return stats.t.ppf(0.5 + level / 2, np.maximum(n - 1, 1)) * np.asarray(std) / np.sqrt(n)
-
-
-def doubling_levels(n, c_min, c_max, mean_and_half, *, rel_ci, eps, level):
-    """Hierarchical sampling levels: ``c_min, 2 c_min, ...`` up to ``c_max`` until a CI test passes.
-
-    Painter and Sloan's stopping rule shared by the noisy stack and the live
-    oracle: a pixel stops at the first level whose Student-t half-width is at
-    most ``rel_ci * |mean| + eps``.
-
-    Parameters
-    ----------
-    n : int
-        Number of pixels.
-    c_min, c_max : int
-    mean_and_half : callable
-        ``mean_and_half(c, open_idx) -> (mean, half)`` for the pixels still
-        open, at level ``c`` (it may spend samples to get there).
-    rel_ci, eps : float
-        Relative and absolute half-width allowed, >= 0.
-    level : float
-        Two-sided confidence level in (0, 1).
-
-    Returns
-    -------
-    c : (n,) int64 ndarray
-        The level each pixel stopped at (``c_max`` when it never passed).
-    """
-    if not rel_ci >= 0 or not eps >= 0:
-        raise OracleError(f"rel_ci and eps must be >= 0, got rel_ci={rel_ci}, eps={eps}")
-    if not 0 < level < 1:
-        raise OracleError(f"level must be in (0, 1), got {level}")
-    out = np.full(n, c_max, dtype=np.int64)
-    open_ = np.ones(n, dtype=bool)
-    c = c_min
-    while True:
-        c = min(c, c_max)
-        idx = np.flatnonzero(open_)
-        m, half = mean_and_half(c, idx)
-        done = idx[half <= rel_ci * np.abs(m) + eps]
-        out[done] = c
-        open_[done] = False
-        if c == c_max or not open_.any():
-            return out
-        c *= 2
 
 
 class _Tracer:
@@ -161,7 +100,7 @@ class _Tracer:
         vals = vals.astype(np.float64)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         sums = np.add.reduceat(vals, starts, axis=0)
-        sumsq = np.add.reduceat((vals @ _LUM) ** 2, starts)
+        sumsq = np.add.reduceat((vals @ LUMA_709_F64) ** 2, starts)
         return sums, sumsq, n_invalid
 
     def _samples(self, scene, sensor, integrator, sampler, r, c, scale, seed):
@@ -267,7 +206,7 @@ def primary_ids(scene, rows, cols, *, sensor=None, id_table=None):
         Default the scene's first sensor.
     id_table : (n_shapes + 1,) uint32 ndarray, optional
         Maps ``scene.shapes()`` index + 1 to an object id (as
-        ``oracle.render.to_mitsuba`` returns); default the identity.
+        ``oracle.rendering.render.to_mitsuba`` returns); default the identity.
 
     Returns
     -------
@@ -310,7 +249,7 @@ def scene_parts(scene, *, quality="default", work_shape=None):
     Parameters
     ----------
     scene : str, Path or SceneDesc
-        Built-in scene name, Mitsuba XML file or description (``oracle.render.resolve_scene``).
+        Built-in scene name, Mitsuba XML file or description (``oracle.rendering.render.resolve_scene``).
     quality : {'ci', 'default', 'paper'}
         Preset giving the work shape when ``work_shape`` is None.
     work_shape : (2,) tuple of int, optional
@@ -319,7 +258,7 @@ def scene_parts(scene, *, quality="default", work_shape=None):
     -------
     scene : mitsuba.Scene
     sensor : mitsuba.Sensor
-        Box-filtered film at the work shape (``oracle.render.make_sensor``).
+        Box-filtered film at the work shape (``oracle.rendering.render.make_sensor``).
     integrator : mitsuba.Integrator
         The description's integrator (``path`` or ``volpath``) and ``max_depth``, as the reference
         renderer uses (the XML's own for XML scenes).
@@ -379,7 +318,7 @@ class LiveMitsubaOracle(PixelOracle):
         Default the scene's integrator.
     id_table : (n_shapes + 1,) uint32 ndarray, optional
         Maps ``scene.shapes()`` index + 1 to the returned object id (as
-        ``oracle.render.to_mitsuba`` gives it); default the identity.
+        ``oracle.rendering.render.to_mitsuba`` gives it); default the identity.
     spp : int
         Samples a pixel gets when first evaluated (confidence 1).
     seed : int
@@ -465,7 +404,7 @@ class LiveMitsubaOracle(PixelOracle):
     def for_scene(cls, scene, *, quality="default", work_shape=None, with_lines=True, **kwargs):
         """A live oracle on a built-in scene, a Mitsuba XML file or a ``SceneDesc``.
 
-        Uses :mod:`oracle.render` exactly as the reference renderer does: the
+        Uses :mod:`oracle.rendering.render` exactly as the reference renderer does: the
         same Mitsuba scene, box-filtered sensor, path integrator (the XML's
         own integrator for XML scenes) and object ids, so live values and
         ids are comparable with ``render_reference`` of the same scene.
@@ -616,7 +555,7 @@ class LiveMitsubaOracle(PixelOracle):
     def _luminance_stats(self, rows, cols):
         """Sample count, mean and unbiased sample variance of each pixel's luminance samples."""
         n = self._count[rows, cols].astype(np.float64)
-        m = (self._sum[rows, cols] @ _LUM) / np.maximum(n, 1)
+        m = (self._sum[rows, cols] @ LUMA_709_F64) / np.maximum(n, 1)
         var = np.maximum(0.0, self._sumsq[rows, cols] - n * m * m) / np.maximum(n - 1, 1)
         return n, m, var
 
@@ -704,24 +643,14 @@ class LiveMitsubaOracle(PixelOracle):
     # -- resumable state --------------------------------------------------------------------
     def save_state(self, path):
         """Write the per-pixel sums, counts, ids and counters to an ``.npz`` file, atomically."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(
-                    f, format=_STATE_FORMAT, shape=np.asarray(self.shape), seed=self.seed, spp=self.spp,
-                    has_ids=self._want_ids, sum=self._sum, sumsq=self._sumsq, count=self._count, ids=self._ids,
-                    mask=self._mask,
-                    counters=np.array([self.n_evaluated, self.n_requests, self.n_calls, self.n_batches,
-                                       self.n_invalid_samples], np.int64),
-                    time_s=self.time_s,
-                )
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        atomic_save_npz(
+            path, format=_STATE_FORMAT, shape=np.asarray(self.shape), seed=self.seed, spp=self.spp,
+            has_ids=self._want_ids, sum=self._sum, sumsq=self._sumsq, count=self._count, ids=self._ids,
+            mask=self._mask,
+            counters=np.array([self.n_evaluated, self.n_requests, self.n_calls, self.n_batches,
+                               self.n_invalid_samples], np.int64),
+            time_s=self.time_s,
+        )
 
     def load_state(self, path):
         """Restore a state written by :meth:`save_state` (same scene shape, seed and spp).
