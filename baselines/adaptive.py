@@ -39,8 +39,8 @@ import heapq
 import numpy as np
 
 from oracle.protocol import Sampler, SamplerError
-from oracle.stats import LUMA_709
 from oracle.reconstruct import linear_fill
+from oracle.stats import LUMA_709
 
 __all__ = ["corner_contrast", "AdaptiveSampler"]
 

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from oracle.protocol import Sampler, SamplerError
+from oracle.protocol import Sampler
 from oracle.reconstruct import linear_fill
 
 __all__ = ["stratified_order", "StratifiedSampler"]

@@ -34,14 +34,15 @@ import math
 from importlib import resources
 from pathlib import Path
 
+from oracle.errors import ConfigError
+
 from .config import tomllib
 from .layout import RunLayout
-from .metrics import METRICS
-from .runner import read_results
+from .metrics import HIGHER_IS_BETTER, METRIC_COLUMNS
+from .results import read_results
 
 __all__ = [
     "CHECKABLE",
-    "HIGHER_IS_BETTER",
     "Thresholds",
     "CheckResult",
     "load_thresholds",
@@ -52,8 +53,7 @@ __all__ = [
     "update_thresholds",
 ]
 
-CHECKABLE = (*METRICS, "rel_l1_work", "rel_l2_work")
-HIGHER_IS_BETTER = ("psnr", "ssim")
+CHECKABLE = METRIC_COLUMNS
 _THRESHOLD_KEYS = {"scene", "sampler", "checkpoint", "metric", "max", "min"}
 _ORDER_KEYS = {"scene", "checkpoint", "metric", "samplers", "direction"}
 
@@ -84,7 +84,7 @@ class CheckResult:
 
 
 def _fail(where, message):
-    raise ValueError(f"{where}: {message}")
+    raise ConfigError(f"{where}: {message}")
 
 
 def _number(where, key, value):
@@ -112,12 +112,12 @@ def load_thresholds(path):
     """
     path = Path(path)
     if not path.is_file():
-        raise OSError(f"thresholds file {str(path)!r} does not exist")
+        raise ConfigError(f"thresholds file {str(path)!r} does not exist")
     text = path.read_text(encoding="utf-8")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     unknown = sorted(set(data) - {"threshold", "order"})
     if unknown:
         _fail(path, f"unknown table(s) {', '.join(unknown)}; expected [[threshold]] and [[order]]")
@@ -179,9 +179,9 @@ def measured_values(run_dir):
     errors : dict
         ``(scene, sampler, checkpoint) -> error message`` where only error rows exist.
     """
-    rows = read_results(RunLayout(run_dir).results)
+    rows = read_results(run_dir, missing_ok=True)
     if not rows:
-        raise ValueError(f"{run_dir}: no results.csv rows; run 'dcm-bench run -o {run_dir}' first")
+        raise ConfigError(f"{run_dir}: no results.csv rows; run 'dcm-bench run -o {run_dir}' first")
     sums, errors = {}, {}
     for r in rows:
         key = (r["scene"], r["sampler"], float(r["checkpoint_pct"]))
@@ -189,9 +189,8 @@ def measured_values(run_dir):
             errors.setdefault(key, r["error"])
             continue
         for m in CHECKABLE:
-            try:
-                v = float(r[m])
-            except (TypeError, ValueError):
+            v = r.get(m, math.nan)
+            if not math.isfinite(v):
                 continue
             acc = sums.setdefault(key + (m,), [0.0, 0])
             acc[0] += v
@@ -231,7 +230,7 @@ def _lookup(values, errors, scene, sampler, checkpoint, metric, where):
         hint = f"checkpoints measured: {', '.join(f'{c:g}' for c in cps)}"
     else:
         hint = f"metric {metric!r} has no value"
-    raise ValueError(f"{where} names {scene} / {sampler} / {checkpoint:g}% / {metric}, "
+    raise ConfigError(f"{where} names {scene} / {sampler} / {checkpoint:g}% / {metric}, "
                      f"which the run never measured ({hint})")
 
 
@@ -320,15 +319,15 @@ def packaged_thresholds(run_dir):
     """The packaged thresholds file for the matrix a run was made from (``bench/thresholds/MATRIX.toml``)."""
     manifest = RunLayout(run_dir).manifest
     if not manifest.is_file():
-        raise OSError(f"{run_dir}: no manifest.json; pass --thresholds FILE.toml")
+        raise ConfigError(f"{run_dir}: no manifest.json; pass --thresholds FILE.toml")
     try:
         name = json.loads(manifest.read_text(encoding="utf-8")).get("matrix")
     except json.JSONDecodeError:
-        raise ValueError(f"{manifest}: not valid JSON; pass --thresholds FILE.toml") from None
+        raise ConfigError(f"{manifest}: not valid JSON; pass --thresholds FILE.toml") from None
     folder = resources.files("bench").joinpath("thresholds")
     available = sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
     if not name or name not in available:
-        raise ValueError(f"{run_dir} was run from matrix {name!r}, which has no packaged thresholds "
+        raise ConfigError(f"{run_dir} was run from matrix {name!r}, which has no packaged thresholds "
                          f"(packaged: {', '.join(available)}); pass --thresholds FILE.toml")
     return Path(str(folder.joinpath(f"{name}.toml")))
 
@@ -404,7 +403,7 @@ def update_thresholds(run_dir, path, *, margin=0.1, metrics=("rel_l1", "rel_l2")
         One line per bound (old -> new) and per order that does not hold in this run.
     """
     if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin < 10:
-        raise ValueError(f"margin must be a number in [0, 10), got {margin!r}")
+        raise ConfigError(f"margin must be a number in [0, 10), got {margin!r}")
     path = Path(path)
     values, errors = measured_values(run_dir)
     if path.is_file():
@@ -422,7 +421,7 @@ def update_thresholds(run_dir, path, *, margin=0.1, metrics=("rel_l1", "rel_l2")
                          f"threshold {i + 1}")
         label = f"{t['scene']} {t['sampler']} {t['checkpoint']:g}% {t['metric']}"
         if err is not None:
-            raise ValueError(f"cannot update {label}: the run failed there ({err})")
+            raise ConfigError(f"cannot update {label}: the run failed there ({err})")
         for kind in ("max", "min"):
             if kind in t:
                 new = _new_bound(t["metric"], kind, v, margin)

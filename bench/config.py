@@ -22,6 +22,8 @@ import math
 from importlib import resources
 from pathlib import Path
 
+from oracle.errors import ConfigError
+
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
@@ -66,7 +68,7 @@ class Matrix:
         given = {k: v for k, v in overrides.items() if v is not None}
         unknown = sorted(set(given) - set(MATRIX_KEYS))
         if unknown:
-            raise ValueError(f"unknown matrix field(s) {', '.join(unknown)}; valid fields: {', '.join(MATRIX_KEYS)}")
+            raise ConfigError(f"unknown matrix field(s) {', '.join(unknown)}; valid fields: {', '.join(MATRIX_KEYS)}")
         fields = dataclasses.asdict(self)
         fields.update(given)
         return _validated(fields)
@@ -91,15 +93,15 @@ def parse_checkpoints(value):
     else:
         items = list(value)
     if not items:
-        raise ValueError("checkpoints: expected at least one percentage in (0, 100]")
+        raise ConfigError("checkpoints: expected at least one percentage in (0, 100]")
     out = []
     for item in items:
         try:
             pct = float(item)
         except (TypeError, ValueError):
-            raise ValueError(f"checkpoints: {item!r} is not a number; expected percentages in (0, 100]") from None
+            raise ConfigError(f"checkpoints: {item!r} is not a number; expected percentages in (0, 100]") from None
         if isinstance(item, bool) or not math.isfinite(pct) or not 0 < pct <= 100:
-            raise ValueError(f"checkpoints: {item!r} is outside (0, 100]; checkpoints are percentages of pixels")
+            raise ConfigError(f"checkpoints: {item!r} is outside (0, 100]; checkpoints are percentages of pixels")
         out.append(pct)
     return tuple(sorted(set(out)))
 
@@ -112,21 +114,21 @@ def parse_seeds(value):
     seeds : tuple of int
     """
     if isinstance(value, bool):
-        raise ValueError(f"seeds: expected a count or a list of seeds, got {value!r}")
+        raise ConfigError(f"seeds: expected a count or a list of seeds, got {value!r}")
     if isinstance(value, int):
         if value < 1:
-            raise ValueError(f"seeds: the number of seeds must be >= 1, got {value}")
+            raise ConfigError(f"seeds: the number of seeds must be >= 1, got {value}")
         return tuple(range(value))
     if isinstance(value, str):
         try:
             return parse_seeds(int(value))
         except ValueError:
-            raise ValueError(f"seeds: expected a positive integer, got {value!r}") from None
+            raise ConfigError(f"seeds: expected a positive integer, got {value!r}") from None
     seeds = list(value)
     if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
-        raise ValueError(f"seeds: expected a non-empty list of non-negative integers, got {value!r}")
+        raise ConfigError(f"seeds: expected a non-empty list of non-negative integers, got {value!r}")
     if len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds: repeated seed in {seeds}")
+        raise ConfigError(f"seeds: repeated seed in {seeds}")
     return tuple(seeds)
 
 
@@ -134,7 +136,7 @@ def _str_list(name, value):
     if isinstance(value, str):
         value = [value]
     if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) and v.strip() for v in value):
-        raise ValueError(f"{name}: expected a non-empty list of strings, got {value!r}")
+        raise ConfigError(f"{name}: expected a non-empty list of strings, got {value!r}")
     return tuple(dict.fromkeys(v.strip() for v in value))
 
 
@@ -143,10 +145,10 @@ def _validated(fields):
 
     quality = fields.get("quality", "default")
     if quality not in QUALITY:
-        raise ValueError(f"quality: expected one of {', '.join(QUALITY)}, got {quality!r}")
+        raise ConfigError(f"quality: expected one of {', '.join(QUALITY)}, got {quality!r}")
     jobs = fields.get("jobs", 1)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs: expected a positive integer, got {jobs!r}")
+        raise ConfigError(f"jobs: expected a positive integer, got {jobs!r}")
     return Matrix(
         name=str(fields["name"]),
         scenes=_str_list("scenes", fields["scenes"]),
@@ -171,35 +173,35 @@ def load_config(path=None):
     matrices : dict of str to dict
     """
     if tomllib is None:  # pragma: no cover
-        raise OSError("reading TOML needs Python >= 3.11 or the 'tomli' package")
+        raise ConfigError("reading TOML needs Python >= 3.11 or the 'tomli' package")
     if path is None:
         text = resources.files("bench").joinpath("default.toml").read_text(encoding="utf-8")
         where = DEFAULT_CONFIG
     else:
         p = Path(path)
         if not p.is_file():
-            raise OSError(f"config file {str(p)!r} does not exist")
+            raise ConfigError(f"config file {str(p)!r} does not exist")
         text = p.read_text(encoding="utf-8")
         where = str(p)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"config {where}: not valid TOML: {exc}") from None
+        raise ConfigError(f"config {where}: not valid TOML: {exc}") from None
     matrices = data.get("matrix")
     if not isinstance(matrices, dict) or not matrices:
-        raise ValueError(f"config {where}: no [matrix.NAME] table")
+        raise ConfigError(f"config {where}: no [matrix.NAME] table")
     for name, table in matrices.items():
         if not isinstance(table, dict):
-            raise ValueError(f"config {where}: matrix.{name} must be a table")
+            raise ConfigError(f"config {where}: matrix.{name} must be a table")
         unknown = sorted(set(table) - set(MATRIX_KEYS))
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"config {where}: matrix.{name} has unknown key(s) {', '.join(unknown)}; "
                 f"valid keys: {', '.join(MATRIX_KEYS)}"
             )
         missing = [k for k in ("scenes", "samplers", "checkpoints") if k not in table]
         if missing:
-            raise ValueError(f"config {where}: matrix.{name} lacks {', '.join(missing)}")
+            raise ConfigError(f"config {where}: matrix.{name} lacks {', '.join(missing)}")
     return matrices
 
 
@@ -222,7 +224,7 @@ def get_matrix(name=None, *, path=None):
         name = DEFAULT_MATRIX if (DEFAULT_MATRIX in matrices or len(matrices) != 1) else next(iter(matrices))
     if name not in matrices:
         where = DEFAULT_CONFIG if path is None else str(path)
-        raise ValueError(f"config {where} has no matrix {name!r}; matrices: {', '.join(matrices)}")
+        raise ConfigError(f"config {where} has no matrix {name!r}; matrices: {', '.join(matrices)}")
     table = dict(matrices[name])
     if path is not None:
         base = Path(path).resolve().parent
@@ -252,7 +254,7 @@ def _int_at_least(text, flag, low, expected):
     try:
         value = int(str(text).strip())
     except ValueError:
-        raise ValueError(f"{flag}: expected {expected}, got {text!r}") from None
+        raise ConfigError(f"{flag}: expected {expected}, got {text!r}") from None
     if value < low:
-        raise ValueError(f"{flag}: expected {expected}, got {value}")
+        raise ConfigError(f"{flag}: expected {expected}, got {value}")
     return value

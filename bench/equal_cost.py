@@ -14,7 +14,7 @@ spends samples of one :class:`~oracle.noisy.NoisyStack` (K passes of n spp):
 Budgets are given in *passes*: budget ``b`` is ``b * n * H * W`` samples, the
 cost of ``allpixel[c=b]``. All images are scored with :mod:`bench.metrics` on
 the filtered output image against the stack's converged reference, and the
-rows follow :data:`bench.runner.COLUMNS` with these meanings:
+rows follow :data:`bench.results.COLUMNS` with these meanings:
 
 - ``checkpoint_pct``: the budget as a percentage of the stack's whole cost
   (K passes at every pixel), so one budget has one checkpoint across
@@ -35,10 +35,8 @@ cache (``oracle.io.cache.cache_dir() / "stacks"``).
 from __future__ import annotations
 
 import contextlib
-import datetime
 import json
 import math
-import platform
 import shlex
 import sys
 import time
@@ -46,14 +44,23 @@ from pathlib import Path
 
 import numpy as np
 
-from oracle.io.cache import file_lock
+from oracle.errors import ConfigError
+from oracle.io.files import (
+    atomic_save_npz,
+    atomic_write_text,
+    file_lock,
+    json_default,
+    now_iso,
+    versions,
+)
 from oracle.noisy import NoisyStack, NoisyStackOracle, read_stack, write_stack
 from oracle.rendering.stack import render_stack
 
 from . import registry
 from .layout import RunLayout
-from .metrics import compute_metrics, rel_l1, rel_l2
-from .runner import COLUMNS, append_rows, atomic_save_npz, atomic_write_text, output_image
+from .metrics import HIGHER_IS_BETTER, compute_metrics, rel_l1, rel_l2
+from .results import COLUMNS, append_rows, ok_rows, read_results
+from .runner import output_image
 
 __all__ = [
     "ALLPIXEL",
@@ -143,7 +150,7 @@ def get_stack(scene, *, quality="default", passes=8, spp_per_pass=4, reference_s
 
     for name, v in (("passes", passes), ("spp_per_pass", spp_per_pass)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+            raise ConfigError(f"{name} must be a positive integer, got {v!r}")
     if reference_spp is None:
         reference_spp = resolve_quality(quality)["spp"]
     key = stack_key(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
@@ -194,21 +201,21 @@ def check_relocation_specs(samplers, passes):
     out = {}
     for text in samplers:
         if str(text).strip().split("[")[0].strip() == ALLPIXEL:
-            raise ValueError(f"sampler {text!r}: the all-pixel images are always included; do not list them")
+            raise ConfigError(f"sampler {text!r}: the all-pixel images are always included; do not list them")
         spec = registry.parse_spec(text)
         c = _confidence_of(spec)
         if c == "auto":
             if K < 2:
-                raise ValueError(f"sampler {spec.text!r}: confidence=auto needs a stack of at least 2 passes, "
+                raise ConfigError(f"sampler {spec.text!r}: confidence=auto needs a stack of at least 2 passes, "
                                  f"this one has K={K}")
         elif isinstance(c, bool) or not isinstance(c, (int, np.integer)):
-            raise ValueError(f"sampler {spec.text!r}: confidence must be an integer or 'auto', got {c!r}")
+            raise ConfigError(f"sampler {spec.text!r}: confidence must be an integer or 'auto', got {c!r}")
         elif not 1 <= c <= K:
-            raise ValueError(f"sampler {spec.text!r}: confidence={c} is beyond the stack's K={K} passes "
+            raise ConfigError(f"sampler {spec.text!r}: confidence={c} is beyond the stack's K={K} passes "
                              "(use --passes to render more, or a lower confidence)")
         out.setdefault(spec.text, spec)
     if not out:
-        raise ValueError("samplers: expected at least one sampler spec")
+        raise ConfigError("samplers: expected at least one sampler spec")
     return list(out.values())
 
 
@@ -218,12 +225,12 @@ def check_budgets(budgets, K):
     try:
         vals = sorted({float(b) for b in budgets})
     except (TypeError, ValueError):
-        raise ValueError(f"budgets: expected numbers of passes, got {budgets!r}") from None
+        raise ConfigError(f"budgets: expected numbers of passes, got {budgets!r}") from None
     if not vals:
-        raise ValueError("budgets: expected at least one budget")
+        raise ConfigError("budgets: expected at least one budget")
     bad = [b for b in vals if not (math.isfinite(b) and 0 < b <= K)]
     if bad:
-        raise ValueError(f"budgets: each must be in (0, K={K}] passes, got {', '.join(f'{b:g}' for b in bad)}")
+        raise ConfigError(f"budgets: each must be in (0, K={K}] passes, got {', '.join(f'{b:g}' for b in bad)}")
     return vals
 
 
@@ -306,7 +313,7 @@ def _sampler_rows(stack, spec, seed, ctx):
             work = sampler.reconstruct()
             recon_s = time.perf_counter() - t0
             if work.shape != (H, W, 3) or not np.isfinite(work).all():
-                raise ValueError(f"{spec.text}: reconstruct() returned shape {work.shape} or non-finite values")
+                raise ConfigError(f"{spec.text}: reconstruct() returned shape {work.shape} or non-finite values")
             row = dict(base)
             out = _score(row, stack.reference, ctx["ref_out"], work, ctx["scale"])
             if math.isfinite(s_per_sample):
@@ -349,32 +356,6 @@ def _sampler_rows(stack, spec, seed, ctx):
 
 
 # -- the comparison -----------------------------------------------------------------------------------------------
-def _versions():
-    from importlib import metadata
-
-    from . import __version__
-
-    out = {"toolkit": __version__, "python": platform.python_version(), "numpy": np.__version__}
-    for dist in ("mitsuba", "drjit"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
-
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return str(obj)
-
-
-def _now():
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-
-
 def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=(0,), quality="", scale=None,
                    stack_path=None, floor=None, command=None, progress=False):
     """Run the equal-cost comparison on one stack and write a run directory.
@@ -410,7 +391,7 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
     Returns
     -------
     rows : list of dict
-        Every row written, keyed by :data:`bench.runner.COLUMNS`.
+        Every row written, keyed by :data:`bench.results.COLUMNS`.
     """
     if not isinstance(stack, NoisyStack):
         raise TypeError(f"stack must be a NoisyStack, got {type(stack).__name__}")
@@ -419,7 +400,7 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
     budgets = check_budgets(default_budgets(K) if budgets is None else budgets, K)
     seeds = [int(s) for s in seeds]
     if not seeds:
-        raise ValueError("seeds: expected at least one seed")
+        raise ConfigError("seeds: expected at least one seed")
     H, W = stack.shape
     if scale is None:
         try:
@@ -459,10 +440,10 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
         with contextlib.suppress(json.JSONDecodeError):
             refs = json.loads(layout.references.read_text(encoding="utf-8"))
     refs[scene] = entry
-    atomic_write_text(layout.references, json.dumps(refs, indent=1, default=_json_default))
+    atomic_write_text(layout.references, json.dumps(refs, indent=1, default=json_default))
     manifest = {
-        "toolkit": _versions()["toolkit"],
-        "versions": _versions(),
+        "toolkit": versions(("mitsuba", "drjit"))["toolkit"],
+        "versions": versions(("mitsuba", "drjit")),
         "command": command if command is not None else shlex.join(sys.argv),
         "kind": "equal-cost",
         "scenes": [scene],
@@ -474,11 +455,11 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
         "stack": {"path": None if stack_path is None else str(stack_path), "passes": K,
                   "spp_per_pass": stack.spp_per_pass},
         "references": {scene: entry["sha256"]},
-        "start_time": _now(),
+        "start_time": now_iso(),
         "end_time": None,
         "status": "running",
     }
-    atomic_write_text(layout.manifest, json.dumps(manifest, indent=1, default=_json_default))
+    atomic_write_text(layout.manifest, json.dumps(manifest, indent=1, default=json_default))
 
     written = []
     status = "interrupted"
@@ -498,8 +479,8 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
                     print(f"dcm-bench: run failed: {scene} {spec.text} seed {seed}: {errors[0]}", file=sys.stderr)
         status = "complete"
     finally:
-        manifest.update(end_time=_now(), status=status)
-        atomic_write_text(layout.manifest, json.dumps(manifest, indent=1, default=_json_default))
+        manifest.update(end_time=now_iso(), status=status)
+        atomic_write_text(layout.manifest, json.dumps(manifest, indent=1, default=json_default))
     return written
 
 
@@ -528,9 +509,9 @@ def equal_cost_figures(run_dir, *, metrics=("rel_l1", "relmse", "flip"), out_dir
     from . import plots
     from .layout import slug
 
-    rows = plots.ok_rows(plots.read_results(run_dir))
+    rows = ok_rows(read_results(run_dir))
     if not rows:
-        raise ValueError(f"run_dir: {str(run_dir)!r} has no successful rows to plot")
+        raise ConfigError(f"run_dir: {str(run_dir)!r} has no successful rows to plot")
     metrics = plots.check_metrics(metrics, rows)
     refs = plots.read_references(run_dir)
     out_dir = Path(out_dir) if out_dir is not None else RunLayout(run_dir).plots
@@ -549,7 +530,7 @@ def equal_cost_figures(run_dir, *, metrics=("rel_l1", "relmse", "flip"), out_dir
             colors = plots.sampler_colors([k for k in joined if not k.startswith(ALLPIXEL)])
             colors[f"{ALLPIXEL} (c passes)"] = "k"  # the renderer's own images: the line to beat
             fig = plots.metric_figure(joined, metric=metric, scene=f"{scene} at equal cost", x="n_samples",
-                                      log=metric not in plots.HIGHER_IS_BETTER,
+                                      log=metric not in HIGHER_IS_BETTER,
                                       floor=plots.noise_floor_of(refs, scene, metric), colors=colors)
             ax = fig.axes[0]
             ax.set_xscale("log")
@@ -612,3 +593,56 @@ def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
                     "allpixel": ref_v, "best": best, "best_value": best_v, "verdict": verdict,
                     "wins": verdict == "relocation"})
     return sorted(out, key=lambda d: d["budget_pct"])
+
+
+def parse_budgets(text):
+    """``"0.5,1,2"`` -> ``[0.5, 1.0, 2.0]`` (budgets in passes over every pixel)."""
+    try:
+        return [float(b) for b in str(text).split(",") if b.strip()]
+    except ValueError:
+        raise ConfigError(f"--budgets: expected comma-separated numbers of passes, got {text!r}") from None
+
+
+def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4, reference_spp=None, samplers=None,
+              budgets=None, seeds=(0,), report=False, command=None):
+    """Render or load the scene's stack, run the comparison into ``out``, draw its figures.
+
+    Returns
+    -------
+    summary : list of str
+        One verdict line per metric and budget.
+    paths : list of Path
+        The figures (and the report when ``report``).
+    """
+    from oracle.rendering.render import get_reference
+    from oracle.rendering.scenes import resolve_quality
+
+    from .runner import reference_floor
+
+    stack, path = get_stack(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
+                            reference_spp=reference_spp)
+    floor = None
+    scale = int(resolve_quality(quality)["scale"])
+    try:
+        ref, _ = get_reference(scene, quality=quality, spp=stack.meta.get("reference_spp"), progress=False)
+        if ref.radiance.shape == stack.reference.shape:
+            floor = reference_floor(ref, scale=scale)
+    except (OSError, ValueError):
+        floor = None
+    rows = run_equal_cost(stack, out, scene=label, samplers=samplers, budgets=budgets, seeds=seeds,
+                          quality=quality, scale=scale, stack_path=path, floor=floor, command=command, progress=True)
+    words = {"relocation": "relocation wins", "all-pixel": "all-pixel wins", "tie": "tie"}
+    summary = []
+    for metric in ("rel_l1", "relmse", "flip"):
+        for line in summarize(rows, metric=metric):
+            summary.append(f"{metric} at {line['n_samples']} samples: {line['allpixel_spec']} {line['allpixel']:.4f}, "
+                           f"best relocation {line['best']} {line['best_value']:.4f}: {words[line['verdict']]}")
+    from . import plots
+
+    paths = equal_cost_figures(out) + plots.plot_run(out, x="n_samples", log=True,
+                                                     metrics=["rel_l1", "rel_l2", "relmse", "flip"])
+    if report:
+        from .report import write_report
+
+        paths.append(write_report(out))
+    return summary, paths

@@ -2,7 +2,7 @@
 
 ::
 
-    DIR/results.csv                 tidy rows (see bench.runner.COLUMNS)
+    DIR/results.csv                 tidy rows (see bench.results.COLUMNS)
     DIR/manifest.json               versions, command line, seeds, git revision, reference hashes
     DIR/references.json             per scene: path, sha256, work_shape, meta, floor {metric: value}
     DIR/.lock                       writer lock (fcntl.flock) held while rows are appended

@@ -27,6 +27,7 @@ mapper, 67 pixels per degree, the package defaults).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -36,6 +37,11 @@ from oracle.stats import REC709_WEIGHTS
 __all__ = [
     "RELMSE_EPS",
     "METRICS",
+    "MetricInfo",
+    "METRIC_INFO",
+    "METRIC_COLUMNS",
+    "HIGHER_IS_BETTER",
+    "metric_label",
     "luminance",
     "exposure_scale",
     "tonemap",
@@ -330,6 +336,39 @@ METRICS = {
     "flip": flip,
     "de2000": de2000,
 }
+
+
+@dataclasses.dataclass(frozen=True)
+class MetricInfo:
+    """What a reader of a metric column needs: its label, its direction and the image it is measured on."""
+
+    name: str
+    label: str
+    higher_is_better: bool = False
+    image: str = "output"  # "output": the filtered output image; "work": the work image itself
+
+
+#: Every metric column of ``results.csv``, in column order.
+METRIC_INFO = {m.name: m for m in (
+    MetricInfo("rel_l1", "relative L1"),
+    MetricInfo("rel_l2", "relative L2"),
+    MetricInfo("relmse", "relMSE"),
+    MetricInfo("psnr", "PSNR (dB)", higher_is_better=True),
+    MetricInfo("ssim", "SSIM", higher_is_better=True),
+    MetricInfo("flip", "mean FLIP (HDR)"),
+    MetricInfo("de2000", "mean CIEDE2000"),
+    MetricInfo("rel_l1_work", "relative L1 (work image)", image="work"),
+    MetricInfo("rel_l2_work", "relative L2 (work image)", image="work"),
+)}
+METRIC_COLUMNS = tuple(METRIC_INFO)
+HIGHER_IS_BETTER = frozenset(m for m, info in METRIC_INFO.items() if info.higher_is_better)
+
+
+def metric_label(name):
+    """The axis and table label of metric column ``name`` (the name itself when unknown)."""
+    info = METRIC_INFO.get(name)
+    return info.label if info is not None else name
+
 
 
 def _resolve_names(names):

@@ -15,7 +15,6 @@ reference's 99th-percentile luminance).
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -25,17 +24,18 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import LogFormatter
 
+from oracle.errors import ConfigError
+
 from . import metrics as _metrics
 from .layout import RunLayout, slug
+from .metrics import HIGHER_IS_BETTER, METRIC_COLUMNS, metric_label
+from .registry import PAPER_SAMPLERS
+from .results import ok_rows, read_results
 
 __all__ = [
-    "METRICS",
-    "HIGHER_IS_BETTER",
     "X_AXES",
     "STAGE_SAMPLERS",
-    "read_results",
     "read_references",
-    "ok_rows",
     "check_metrics",
     "sampler_order",
     "scene_names",
@@ -63,13 +63,6 @@ __all__ = [
     "picture_figures",
 ]
 
-METRICS = ("rel_l1", "rel_l2", "relmse", "psnr", "ssim", "flip", "de2000", "rel_l1_work", "rel_l2_work")
-HIGHER_IS_BETTER = frozenset({"psnr", "ssim"})
-METRIC_LABELS = {
-    "rel_l1": "relative L1", "rel_l2": "relative L2", "relmse": "relMSE", "psnr": "PSNR (dB)", "ssim": "SSIM",
-    "flip": "mean FLIP (HDR)", "de2000": "mean CIEDE2000", "rel_l1_work": "relative L1 (work image)",
-    "rel_l2_work": "relative L2 (work image)",
-}
 # The paper's x-axis is the pixel percentage (Section 3.3); issue 6 asks for samples and seconds too.
 X_AXES = {
     "evaluated_pct": "pixels evaluated (%)",
@@ -77,12 +70,6 @@ X_AXES = {
     "wall_s": "wall time (s)",
     "oracle_s": "oracle time (s)",
 }
-_NUMERIC = METRICS + (
-    "checkpoint_pct", "evaluated_pct", "n_evaluated", "n_requests", "n_samples", "sampler_s", "reconstruct_s",
-    "oracle_s", "wall_s", "work_height", "work_width",
-)
-_REQUIRED = ("scene", "sampler", "seed", "checkpoint_pct", "status")
-_PAPER_ORDER = ("dcm", "painter", "adaptive", "stratified", "random")
 # Samplers whose stage marks the plots draw (stage_points' default).
 STAGE_SAMPLERS = ("dcm",)
 
@@ -93,51 +80,6 @@ def _base(spec):
 
 
 # -- reading a run ---------------------------------------------------------------------------------
-def _layout(run_dir):
-    lay = RunLayout(run_dir)
-    if not lay.root.is_dir():
-        raise ValueError(f"run_dir: {str(lay.root)!r} is not a directory (expected a dcm-bench run directory)")
-    if not lay.results.is_file():
-        raise ValueError(f"run_dir: {str(lay.root)!r} has no results.csv (expected a dcm-bench run directory)")
-    return lay
-
-
-def _to_float(text):
-    try:
-        return float(text)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def read_results(run_dir):
-    """The rows of ``RUN_DIR/results.csv`` with numeric columns as floats (blank -> NaN) and seeds as ints.
-
-    Parameters
-    ----------
-    run_dir : str or Path
-
-    Returns
-    -------
-    rows : list of dict
-    """
-    lay = _layout(run_dir)
-    with open(lay.results, newline="") as f:
-        reader = csv.DictReader(f)
-        missing = [c for c in _REQUIRED if c not in (reader.fieldnames or ())]
-        if missing:
-            raise ValueError(f"run_dir: {str(lay.results)!r} lacks column(s) {', '.join(missing)}")
-        rows = []
-        for raw in reader:
-            row = dict(raw)
-            for col in _NUMERIC:
-                if col in row:
-                    row[col] = _to_float(row[col])
-            seed = _to_float(row.get("seed"))
-            row["seed"] = int(seed) if math.isfinite(seed) else -1
-            rows.append(row)
-    return rows
-
-
 def read_references(run_dir):
     """``RUN_DIR/references.json`` as a dict (empty if the run has none)."""
     path = RunLayout(run_dir).references
@@ -146,12 +88,7 @@ def read_references(run_dir):
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as exc:
-        raise ValueError(f"run_dir: {str(path)!r} is not valid JSON ({exc})") from None
-
-
-def ok_rows(rows):
-    """Rows whose status is ``ok`` (failed runs carry no results)."""
-    return [r for r in rows if r.get("status", "ok") == "ok"]
+        raise ConfigError(f"run_dir: {str(path)!r} is not valid JSON ({exc})") from None
 
 
 def sampler_order(rows):
@@ -160,7 +97,7 @@ def sampler_order(rows):
 
     def key(spec):
         base = _base(spec)
-        rank = _PAPER_ORDER.index(base) if base in _PAPER_ORDER else len(_PAPER_ORDER)
+        rank = PAPER_SAMPLERS.index(base) if base in PAPER_SAMPLERS else len(PAPER_SAMPLERS)
         return (rank, seen.index(spec))
 
     return sorted(seen, key=key)
@@ -180,7 +117,7 @@ def checkpoints_of(rows, scene):
 def pick_checkpoint(checkpoints, target=6.0):
     """The checkpoint nearest ``target`` (the paper's headline comparison is at 6 %)."""
     if not checkpoints:
-        raise ValueError("checkpoints: expected at least one checkpoint")
+        raise ConfigError("checkpoints: expected at least one checkpoint")
     return min(checkpoints, key=lambda c: (abs(c - target), c))
 
 
@@ -200,7 +137,7 @@ def curve_data(rows, *, metric, scene, x="evaluated_pct"):
     rows : list of dict
         Rows as returned by :func:`read_results`; failed rows are ignored.
     metric : str
-        A metric column, one of :data:`METRICS`.
+        A metric column, one of :data:`METRIC_COLUMNS`.
     scene : str
     x : {'evaluated_pct', 'n_samples', 'wall_s', 'oracle_s'}
         Abscissa. Rows are grouped by checkpoint; ``x`` is averaged over seeds
@@ -214,10 +151,10 @@ def curve_data(rows, *, metric, scene, x="evaluated_pct"):
         ``max`` and ``n`` (seeds counted). Samplers without a finite value are
         left out.
     """
-    if metric not in METRICS:
-        raise ValueError(f"metric: unknown metric {metric!r}; valid metrics: {', '.join(METRICS)}")
+    if metric not in METRIC_COLUMNS:
+        raise ConfigError(f"metric: unknown metric {metric!r}; valid metrics: {', '.join(METRIC_COLUMNS)}")
     if x not in X_AXES:
-        raise ValueError(f"x: unknown axis {x!r}; valid axes: {', '.join(X_AXES)}")
+        raise ConfigError(f"x: unknown axis {x!r}; valid axes: {', '.join(X_AXES)}")
     mine = [r for r in ok_rows(rows) if r["scene"] == scene]
     curves = {}
     for sampler in sampler_order(mine):
@@ -379,8 +316,8 @@ def metric_figure(curves, *, metric, scene, x="evaluated_pct", log=False, floor=
         ax.yaxis.set_minor_formatter(_PlainLogFormatter(labelOnlyBase=False))
     better = "higher is better" if metric in HIGHER_IS_BETTER else "lower is better"
     ax.set_xlabel(X_AXES.get(x, x))
-    ax.set_ylabel(METRIC_LABELS.get(metric, metric))
-    ax.set_title(f"{scene}: {METRIC_LABELS.get(metric, metric)} ({better})", fontsize=11)
+    ax.set_ylabel(metric_label(metric))
+    ax.set_title(f"{scene}: {metric_label(metric)} ({better})", fontsize=11)
     ax.grid(True, which="both", alpha=0.3)
     if curves:
         ax.legend(fontsize=7, loc="best")
@@ -388,21 +325,21 @@ def metric_figure(curves, *, metric, scene, x="evaluated_pct", log=False, floor=
 
 
 def _metrics_present(rows):
-    return [m for m in METRICS if any(math.isfinite(r.get(m, math.nan)) for r in rows)]
+    return [m for m in METRIC_COLUMNS if any(math.isfinite(r.get(m, math.nan)) for r in rows)]
 
 
 def check_metrics(metrics, rows):
-    """Validate metric names against :data:`METRICS` and the run's rows; None means every measured one."""
+    """Validate metric names against :data:`METRIC_COLUMNS` and the run's rows; None means every measured one."""
     present = _metrics_present(rows)
     if metrics is None:
         return present
     metrics = list(metrics)
-    bad = [m for m in metrics if m not in METRICS]
+    bad = [m for m in metrics if m not in METRIC_COLUMNS]
     if bad:
-        raise ValueError(f"metrics: unknown metric(s) {', '.join(bad)}; valid metrics: {', '.join(METRICS)}")
+        raise ConfigError(f"metrics: unknown metric(s) {', '.join(bad)}; valid metrics: {', '.join(METRIC_COLUMNS)}")
     unmeasured = [m for m in metrics if m not in present]
     if unmeasured:
-        raise ValueError(f"metrics: {', '.join(unmeasured)} never measured in this run; "
+        raise ConfigError(f"metrics: {', '.join(unmeasured)} never measured in this run; "
                          f"measured: {', '.join(present) or '(none)'}")
     return metrics
 
@@ -437,10 +374,10 @@ def plot_run(run_dir, *, log=False, metrics=None, x="evaluated_pct", out_dir=Non
         Files written, ``SCENE__METRIC__X[__log].FORMAT``.
     """
     if x not in X_AXES:
-        raise ValueError(f"x: unknown axis {x!r}; valid axes: {', '.join(X_AXES)}")
+        raise ConfigError(f"x: unknown axis {x!r}; valid axes: {', '.join(X_AXES)}")
     rows = ok_rows(read_results(run_dir))
     if not rows:
-        raise ValueError(f"run_dir: {str(run_dir)!r} has no successful rows to plot")
+        raise ConfigError(f"run_dir: {str(run_dir)!r} has no successful rows to plot")
     metrics = check_metrics(metrics, rows)
     refs = read_references(run_dir)
     out_dir = Path(out_dir) if out_dir is not None else RunLayout(run_dir).plots
@@ -499,7 +436,7 @@ def abs_error(reference, approx):
     """
     reference, approx = np.asarray(reference), np.asarray(approx)
     if reference.shape != approx.shape or reference.ndim != 3:
-        raise ValueError(f"approx: expected shape {reference.shape} like reference, got {approx.shape}")
+        raise ConfigError(f"approx: expected shape {reference.shape} like reference, got {approx.shape}")
     return np.abs(approx.astype(np.float32) - reference.astype(np.float32)).mean(axis=-1)
 
 
@@ -543,13 +480,13 @@ def find_region(reference, approximations, *, size=None):
     reference = np.asarray(reference)
     h, w = reference.shape[:2]
     if not approximations:
-        raise ValueError("approximations: expected at least one image")
+        raise ConfigError("approximations: expected at least one image")
     if size is None:
         side = max(4, min(h, w) // 3)
         size = (min(side, h), min(side, w))
     rows, cols = int(size[0]), int(size[1])
     if not (0 < rows <= h and 0 < cols <= w):
-        raise ValueError(f"size: expected a window inside the {h}x{w} image, got {rows}x{cols}")
+        raise ConfigError(f"size: expected a window inside the {h}x{w} image, got {rows}x{cols}")
     local = np.stack([_window_sums(abs_error(reference, a), rows, cols) for a in approximations])
     score = local.var(axis=0) if len(approximations) > 1 else local[0]
     if not np.any(score > 0):
@@ -565,14 +502,14 @@ def parse_region(text):
     except ValueError:
         vals = ()
     if len(vals) != 4 or vals[0] < 0 or vals[1] < 0 or vals[2] <= 0 or vals[3] <= 0:
-        raise ValueError(f"region: expected row0,col0,rows,cols (non-negative integers, positive sizes), got {text!r}")
+        raise ConfigError(f"region: expected row0,col0,rows,cols (non-negative integers, positive sizes), got {text!r}")
     return vals
 
 
 def _check_region(region, shape):
     r0, c0, rows, cols = region
     if r0 + rows > shape[0] or c0 + cols > shape[1]:
-        raise ValueError(f"region: {r0},{c0},{rows},{cols} does not fit the {shape[0]}x{shape[1]} output image")
+        raise ConfigError(f"region: {r0},{c0},{rows},{cols} does not fit the {shape[0]}x{shape[1]} output image")
     return region
 
 
@@ -580,7 +517,7 @@ def load_reference(run_dir, scene):
     """The filtered reference output image ``out`` (h, w, 3) float32 of ``scene``."""
     path = RunLayout(run_dir).reference_npz(scene)
     if not path.is_file():
-        raise ValueError(f"scene: no reference artifact for {scene!r} (expected {str(path)!r})")
+        raise ConfigError(f"scene: no reference artifact for {scene!r} (expected {str(path)!r})")
     with np.load(path) as z:
         return z["out"].astype(np.float32, copy=False)
 
@@ -597,7 +534,7 @@ def load_checkpoint(run_dir, scene, sampler, seed, checkpoint):
     """
     path = RunLayout(run_dir).checkpoint_npz(scene, sampler, seed, checkpoint)
     if not path.is_file():
-        raise ValueError(f"checkpoint: no artifact for {scene}/{sampler}/seed {seed} at {checkpoint:g}% "
+        raise ConfigError(f"checkpoint: no artifact for {scene}/{sampler}/seed {seed} at {checkpoint:g}% "
                          f"(expected {str(path)!r})")
     with np.load(path) as z:
         out = z["out"].astype(np.float32, copy=False)
@@ -630,13 +567,13 @@ def checkpoint_images(run_dir, scene, checkpoint, *, rows=None, seed=None, sampl
     lay = RunLayout(run_dir)
     mine = [r for r in rows if r["scene"] == scene and r["checkpoint_pct"] == float(checkpoint)]
     if not mine:
-        raise ValueError(f"checkpoint: {checkpoint:g}% was not measured on scene {scene!r}; measured: "
+        raise ConfigError(f"checkpoint: {checkpoint:g}% was not measured on scene {scene!r}; measured: "
                          f"{', '.join(f'{c:g}' for c in checkpoints_of(rows, scene)) or '(none)'}")
     order = sampler_order(mine)
     if samplers is not None:
         bad = [s for s in samplers if s not in order]
         if bad:
-            raise ValueError(f"samplers: {', '.join(bad)} not in this run; valid: {', '.join(order)}")
+            raise ConfigError(f"samplers: {', '.join(bad)} not in this run; valid: {', '.join(order)}")
         order = list(samplers)
     found = []
     for sampler in order:
@@ -650,7 +587,7 @@ def checkpoint_images(run_dir, scene, checkpoint, *, rows=None, seed=None, sampl
                 found.append({"sampler": sampler, "seed": s, "out": out, "mask": mask, "row": row})
                 break
     if not found:
-        raise ValueError(f"checkpoint: no image artifacts for scene {scene!r} at {checkpoint:g}%")
+        raise ConfigError(f"checkpoint: no image artifacts for scene {scene!r} at {checkpoint:g}%")
     return found
 
 
@@ -817,7 +754,7 @@ def picture_figures(run_dir, *, checkpoint=None, region=None, seed=None, out_dir
             continue
         cp = pick_checkpoint(cps) if checkpoint is None else float(checkpoint)
         if cp not in cps:
-            raise ValueError(f"checkpoint: {cp:g}% was not measured on scene {scene!r}; measured: "
+            raise ConfigError(f"checkpoint: {cp:g}% was not measured on scene {scene!r}; measured: "
                              f"{', '.join(f'{c:g}' for c in cps)}")
         try:
             checkpoint_images(run_dir, scene, cp, rows=rows)

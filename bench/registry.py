@@ -241,3 +241,29 @@ class ComposedSampler(Sampler):
 
     def sample_set(self):
         return self.inner.sample_set()
+
+
+def _summary(obj):
+    doc = (type(obj).__doc__ or "").strip().splitlines()
+    params = ", ".join(f"{k}={v!r}" for k, v in obj.config.items()) or "(no parameters)"
+    return (doc[0] if doc else ""), params
+
+
+def describe_registry():
+    """What ``dcm-bench samplers`` prints: every sampler and reconstructor, its summary and parameters."""
+    out = ["Samplers (paper comparison: " + ", ".join(PAPER_SAMPLERS) + "):"]
+    for kind, names, make in (("sampler", sampler_names(), make_sampler),
+                              ("reconstructor", reconstructor_names(), make_reconstructor)):
+        if kind == "reconstructor":
+            out.append("Reconstructors (combine as SAMPLER+RECONSTRUCTOR):")
+        for name in names:
+            try:
+                summary, params = _summary(make(name))
+            except Exception as exc:  # a plugin that fails to import is listed, not fatal
+                summary, params = f"unavailable: {type(exc).__name__}: {exc}", ""
+            out.append(f"  {name:<14} {summary}")
+            if params:
+                out.append(f"  {'':<14} {params}")
+    out.append("Spec syntax: NAME, NAME[key=value,...], NAME[...]+RECONSTRUCTOR[key=value,...]")
+    out.append("  e.g. dcm   dcm[tc=0.1]   stratified+fsr   random+linear")
+    return out

@@ -19,8 +19,12 @@ import numpy as np
 from matplotlib import colormaps
 from PIL import Image
 
+from oracle.errors import ConfigError
+
 from . import plots
 from .layout import RunLayout
+from .metrics import HIGHER_IS_BETTER, METRIC_COLUMNS, metric_label
+from .results import ok_rows, read_results
 
 __all__ = ["write_report", "png_data_url", "metric_table"]
 
@@ -57,7 +61,7 @@ def png_data_url(image):
             elif image.dtype == np.uint8 and image.ndim in (2, 3):
                 image = Image.fromarray(image)
             else:
-                raise ValueError(f"image: expected bool or uint8 (M, N[, 3]) array, got {image.dtype} {image.shape}")
+                raise ConfigError(f"image: expected bool or uint8 (M, N[, 3]) array, got {image.dtype} {image.shape}")
         buf = io.BytesIO()
         image.save(buf, format="PNG", optimize=False, compress_level=6)
         data = buf.getvalue()
@@ -95,7 +99,7 @@ def metric_table(rows, *, scene, floor=None):
     Parameters
     ----------
     rows : list of dict
-        As returned by :func:`bench.plots.read_results`.
+        As returned by :func:`bench.results.read_results`.
     scene : str
     floor : dict, optional
         Metric -> the reference's noise-floor value.
@@ -108,8 +112,8 @@ def metric_table(rows, *, scene, floor=None):
         ``seeds``, ``values`` (list, NaN where missing) and ``best`` (list of
         bool: best mean at that checkpoint, lower or higher per metric).
     """
-    ok = [r for r in plots.ok_rows(rows) if r["scene"] == scene]
-    metrics = [m for m in plots.METRICS if any(math.isfinite(r.get(m, math.nan)) for r in ok)]
+    ok = [r for r in ok_rows(rows) if r["scene"] == scene]
+    metrics = [m for m in METRIC_COLUMNS if any(math.isfinite(r.get(m, math.nan)) for r in ok)]
     out = []
     for cp in plots.checkpoints_of(ok, scene):
         block = []
@@ -128,7 +132,7 @@ def metric_table(rows, *, scene, floor=None):
         for j, m in enumerate(metrics):
             cand = [(b["values"][j], i) for i, b in enumerate(block) if math.isfinite(b["values"][j])]
             if len(cand) > 1:
-                best = (max if m in plots.HIGHER_IS_BETTER else min)(cand)[0]
+                best = (max if m in HIGHER_IS_BETTER else min)(cand)[0]
                 for v, i in cand:
                     block[i]["best"][j] = v == best
         out.extend(block)
@@ -138,7 +142,7 @@ def metric_table(rows, *, scene, floor=None):
 
 def _table_html(table):
     metrics = table["metrics"]
-    head = "".join(f"<th>{html.escape(plots.METRIC_LABELS.get(m, m))}</th>" for m in metrics)
+    head = "".join(f"<th>{html.escape(metric_label(m))}</th>" for m in metrics)
     lines = [f'<table class="metrics"><thead><tr><th>checkpoint %</th><th>sampler</th><th>evaluated %</th>'
              f'<th>seeds</th>{head}</tr></thead><tbody>']
     if any(v is not None for v in table["floor"]):
@@ -157,7 +161,7 @@ def _table_html(table):
 
 
 def _plots_html(run_dir, rows, refs, scene, box_id, colors, chosen):
-    metrics = [m for m in plots.METRICS if (chosen is None or m in chosen) and
+    metrics = [m for m in METRIC_COLUMNS if (chosen is None or m in chosen) and
                any(math.isfinite(r.get(m, math.nan)) for r in rows if r["scene"] == scene)]
     axes = [x for x in _REPORT_X if any(math.isfinite(r.get(x, math.nan)) for r in rows if r["scene"] == scene)]
     blocks = []
@@ -171,7 +175,7 @@ def _plots_html(run_dir, rows, refs, scene, box_id, colors, chosen):
                 continue
             stages = plots.stage_points(run_dir, rows, curves, scene=scene, x=x)
             fig = plots.metric_figure(curves, metric=metric, scene=scene, x=x,
-                                      log=metric not in plots.HIGHER_IS_BETTER,
+                                      log=metric not in HIGHER_IS_BETTER,
                                       floor=plots.noise_floor_of(refs, scene, metric), stages=stages, colors=colors)
             figs.append(f'<img alt="{html.escape(f"{scene} {metric} vs {x}")}" src="{_figure_url(fig)}">')
         hidden = "" if x == axes[0] else " hidden"
@@ -306,17 +310,17 @@ def write_report(run_dir, *, output=None, seed=None, metrics=None, checkpoints=N
     path : Path
     """
     lay = RunLayout(run_dir)
-    all_rows = plots.read_results(run_dir)
-    rows = plots.ok_rows(all_rows)
+    all_rows = read_results(run_dir)
+    rows = ok_rows(all_rows)
     if not rows:
-        raise ValueError(f"run_dir: {str(run_dir)!r} has no successful rows to report")
+        raise ConfigError(f"run_dir: {str(run_dir)!r} has no successful rows to report")
     chosen = None if metrics is None else plots.check_metrics(metrics, rows)
     if checkpoints is not None:
         checkpoints = {float(c) for c in checkpoints}
         measured = {r["checkpoint_pct"] for r in rows}
         missing = sorted(checkpoints - measured)
         if missing:
-            raise ValueError(f"checkpoints: {', '.join(f'{c:g}' for c in missing)} never measured; measured: "
+            raise ConfigError(f"checkpoints: {', '.join(f'{c:g}' for c in missing)} never measured; measured: "
                              f"{', '.join(f'{c:g}' for c in sorted(measured))}")
     refs = plots.read_references(run_dir)
     colors = plots.sampler_colors(plots.sampler_order(rows))
@@ -379,3 +383,29 @@ of 4x4 blocks).</p>
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(page, encoding="utf-8")
     return path
+
+
+def plots_and_report(run_dir):
+    """Draw a finished run's plots and write its report; a failure of either is reported, never raised.
+
+    The results are on disk before this runs, so a plotting bug must not lose them.
+
+    Returns
+    -------
+    ok : bool
+    messages : list of str
+        What was written, and what failed with its error.
+    """
+    ok, messages = True, []
+    try:
+        paths = plots.plot_run(run_dir)
+        messages.append(f"{len(paths)} plot(s): {Path(run_dir) / 'plots'}")
+    except Exception as exc:
+        ok = False
+        messages.append(f"dcm-bench: error: plots failed ({type(exc).__name__}: {exc}); results are kept")
+    try:
+        messages.append(f"report: {write_report(run_dir)}")
+    except Exception as exc:
+        ok = False
+        messages.append(f"dcm-bench: error: report failed ({type(exc).__name__}: {exc}); results are kept")
+    return ok, messages

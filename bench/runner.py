@@ -6,48 +6,16 @@ every checkpoint on the way. A run's rows reach ``DIR/results.csv`` as soon as
 the run ends (appended under an exclusive lock and fsync'ed), so an
 interrupted matrix keeps every finished run and ``resume=True`` runs only what
 is missing. The files follow :mod:`bench.layout`.
-
-Columns of ``results.csv`` (:data:`COLUMNS`, a stable contract):
-
-=================  ===========================================================
-scene              scene label (built-in name, or the file's stem)
-sampler            canonical spec text (``Spec.text``), e.g. ``dcm[tc=0.1]``
-params             JSON of the spec's parameters; reconstructor ones under
-                   ``"+NAME"``
-seed               sampler seed
-checkpoint_pct     requested percentage of work pixels
-evaluated_pct      percentage actually evaluated (the x-axis)
-n_evaluated        distinct pixels evaluated; n_requests: pixels requested
-                   including repeats; n_samples: n_evaluated x reference spp
-rel_l1 ... de2000  :data:`bench.metrics.METRICS` on the output image (the work
-                   image after ``oracle.filter.filter_down``)
-rel_l1_work,       the relative norms on the work image itself
-rel_l2_work
-sampler_s          sampler time from bind to this checkpoint, oracle time
-                   excluded (cumulative)
-reconstruct_s      time of this checkpoint's ``reconstruct()`` alone
-oracle_s           time inside ``oracle.evaluate`` (cumulative)
-wall_s             wall time of the run up to this row, scoring included
-stage              the sampler's ``stage`` attribute, if it has one
-quality            reference quality preset (``file`` for a user EXR)
-work_height/width  work-image shape
-notes              the sampler's notes, joined with ``"; "``
-status             ``ok`` or ``error``
-error              ``Type: message`` for error rows
-=================  ===========================================================
+The columns of ``results.csv`` are :data:`bench.results.COLUMNS`.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
-import csv
 import dataclasses
-import datetime
-import io
 import json
 import multiprocessing
 import os
-import platform
 import shlex
 import socket
 import subprocess
@@ -57,41 +25,36 @@ from pathlib import Path
 
 import numpy as np
 
-from oracle.io.cache import file_lock
 from oracle.core import PixelOracle, Reference
+from oracle.errors import ConfigError, SamplerError, SceneError
+from oracle.io.files import (
+    atomic_save_npz,
+    atomic_write_text,
+    json_default,
+    now_iso,
+    versions,
+)
 
 from . import registry
 from .config import parse_checkpoints, parse_seeds
 from .layout import RunLayout
-from .metrics import METRICS, compute_metrics, noise_floor, rel_l1, rel_l2
+from .metrics import compute_metrics, noise_floor, rel_l1, rel_l2
+from .results import COLUMNS, append_rows, check_header, completed_runs, locked
 
 __all__ = [
-    "COLUMNS",
-    "METRIC_COLUMNS",
-    "LOCK_NAME",
     "SceneSource",
     "RunSummary",
     "parse_specs",
-    "resolve_scene",
+    "scene_source",
+    "rerenderable_scene",
     "load_reference",
     "output_image",
     "reference_floor",
     "scale_of",
     "run_one",
     "run_matrix",
-    "read_results",
-    "append_rows",
-    "completed_runs",
 ]
 
-METRIC_COLUMNS = tuple(METRICS)
-COLUMNS = (
-    "scene", "sampler", "params", "seed", "checkpoint_pct", "evaluated_pct", "n_evaluated", "n_requests",
-    "n_samples", *METRIC_COLUMNS, "rel_l1_work", "rel_l2_work", "sampler_s", "reconstruct_s", "oracle_s",
-    "wall_s", "stage", "quality", "work_height", "work_width", "notes", "status", "error",
-)
-# Serialises writers of one run directory (two ``dcm-bench run -o DIR`` at once).
-LOCK_NAME = ".lock"
 _DEFAULT_SCALE = 3
 
 
@@ -113,7 +76,21 @@ class SceneSource:
     quality: str = "default"
 
 
-def resolve_scene(scene, *, quality="default"):
+def rerenderable_scene(scene, *, quality="default"):
+    """A built-in name or ``.xml`` path that can be rendered again (commands that render their own passes).
+
+    Raises
+    ------
+    SceneError
+        For a reference EXR, which holds pixels but no scene to re-render.
+    """
+    src = scene_source(scene, quality=quality)
+    if src.kind == "exr":
+        raise SceneError(f"scene {scene!r}: a reference EXR cannot be re-rendered; give a built-in name or a .xml file")
+    return src.value
+
+
+def scene_source(scene, *, quality="default"):
     """Validate a scene argument without loading it.
 
     Parameters
@@ -136,19 +113,19 @@ def resolve_scene(scene, *, quality="default"):
         return SceneSource(str(scene.meta.get("scene", "reference")), "object", scene,
                            str(scene.meta.get("quality", "")))
     if not isinstance(scene, (str, Path)) or not str(scene).strip():
-        raise ValueError(f"scene must be a built-in name or a .xml/.exr path, got {scene!r}")
+        raise SceneError(f"scene must be a built-in name or a .xml/.exr path, got {scene!r}")
     text = str(scene).strip()
     low = text.lower()
     if low.endswith((".xml", ".exr")):
         path = Path(text).expanduser()
         if not path.is_file():
-            raise OSError(f"scene file {text!r} does not exist")
+            raise SceneError(f"scene file {text!r} does not exist")
         kind = "xml" if low.endswith(".xml") else "exr"
         return SceneSource(path.stem, kind, str(path.resolve()), quality if kind == "xml" else "file")
     from oracle.rendering.scenes import SCENES
 
     if text not in SCENES:
-        raise ValueError(f"unknown scene {text!r}; valid scenes: {', '.join(SCENES)} (or a .xml or .exr file)")
+        raise SceneError(f"unknown scene {text!r}; valid scenes: {', '.join(SCENES)} (or a .xml or .exr file)")
     return SceneSource(text, "builtin", text, quality)
 
 
@@ -244,9 +221,9 @@ def parse_specs(samplers):
         try:
             out.append(registry.parse_spec(s).text)
         except ImportError as exc:
-            raise ValueError(f"sampler {str(s)!r} is registered but cannot be loaded: {exc}") from None
+            raise SamplerError(f"sampler {str(s)!r} is registered but cannot be loaded: {exc}") from None
     if not out:
-        raise ValueError("samplers: expected at least one sampler spec")
+        raise ConfigError("samplers: expected at least one sampler spec")
     return list(dict.fromkeys(out))
 
 
@@ -258,28 +235,6 @@ def _params_json(spec):
     if spec.reconstructor and spec.recon_params:
         params["+" + spec.reconstructor] = dict(spec.recon_params)
     return json.dumps(params, sort_keys=True, default=str)
-
-
-def atomic_save_npz(path, **arrays):
-    """Write a compressed ``.npz`` through a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
-    os.replace(tmp, path)
-
-
-def atomic_write_text(path, text):
-    """Write text through a temporary file, fsync, and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _stage_of(sampler):
@@ -406,128 +361,15 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
     return rows
 
 
-# -- results.csv -------------------------------------------------------------------------------------------------
-
-
-def _locked(root):
-    root.mkdir(parents=True, exist_ok=True)
-    return file_lock(root / LOCK_NAME)
-
-
-def _format(value):
-    if value is None:
-        return ""
-    if isinstance(value, (float, np.floating)):
-        return repr(float(value))
-    if isinstance(value, np.integer):
-        return str(int(value))
-    return str(value)
-
-
-def read_results(path):
-    """Rows of a ``results.csv`` as dicts of strings (an absent file gives no rows).
-
-    A last line cut short by a killed writer is dropped.
-    """
-    path = Path(path)
-    if not path.is_file():
-        return []
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        rows = [r for r in reader if r.get("status") in ("ok", "error") and None not in r]
-    return rows
-
-
-def _run_key(row):
-    return (str(row["scene"]), str(row["sampler"]), int(float(row["seed"])))
-
-
-def _check_header(path, text=None):
-    if text is None:
-        if not path.is_file():
-            return
-        with open(path, encoding="utf-8") as fh:
-            text = fh.readline()
-    if text:
-        header = next(csv.reader(io.StringIO(text.splitlines()[0])))
-        if tuple(header) != COLUMNS:
-            raise ValueError(f"{path} has other columns than this version writes; use a new output directory")
-
-
-def append_rows(run_dir, rows):
-    """Append one run's rows to ``DIR/results.csv``, replacing older rows of the same runs.
-
-    Holds an exclusive lock on ``DIR/.lock`` while writing and fsyncs before
-    returning, so concurrent writers never interleave and a killed process
-    loses nothing already returned from here.
-
-    Parameters
-    ----------
-    run_dir : str or Path
-    rows : list of dict
-        Keyed by :data:`COLUMNS`.
-    """
-    layout = RunLayout(run_dir)
-    keys = {_run_key(r) for r in rows}
-    with _locked(layout.root):
-        path = layout.results
-        text = path.read_text(encoding="utf-8") if path.is_file() else ""
-        _check_header(path, text)
-        old = read_results(path) if text else []
-        if any(_run_key(r) in keys for r in old) or (text and not text.endswith("\n")):
-            keep = [r for r in old if _run_key(r) not in keys]
-            buf = io.StringIO()
-            writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-            writer.writeheader()
-            writer.writerows(keep)
-            atomic_write_text(path, buf.getvalue())
-            text = buf.getvalue()
-        with open(path, "a", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh, lineterminator="\n")
-            if not text:
-                writer.writerow(COLUMNS)
-            for r in rows:
-                writer.writerow([_format(r.get(c)) for c in COLUMNS])
-            fh.flush()
-            os.fsync(fh.fileno())
-
-
-def completed_runs(run_dir, checkpoints):
-    """The (scene, sampler, seed) runs whose rows are ``ok`` at every one of ``checkpoints``.
-
-    Returns
-    -------
-    done : set of (str, str, int)
-    """
-    want = {float(p) for p in checkpoints}
-    ok = {}
-    for r in read_results(RunLayout(run_dir).results):
-        try:
-            key, pct = _run_key(r), float(r["checkpoint_pct"])
-        except (TypeError, ValueError, KeyError):
-            continue
-        if r["status"] == "ok":
-            ok.setdefault(key, set()).add(pct)
-    return {k for k, pcts in ok.items() if want <= pcts}
-
-
 # -- manifest and references.json ---------------------------------------------------------------------------------
 
 
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, (np.ndarray, tuple, set)):
-        return list(np.asarray(list(obj) if isinstance(obj, set) else obj).tolist())
-    return str(obj)
-
-
 def _dumps(obj):
-    return json.dumps(obj, indent=1, sort_keys=False, default=_json_default)
+    return json.dumps(obj, indent=1, sort_keys=False, default=json_default)
 
 
 def _update_json(path, update):
-    with _locked(path.parent):
+    with locked(path.parent):
         try:
             current = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
         except json.JSONDecodeError:
@@ -543,25 +385,6 @@ def _git_revision():
     except (OSError, subprocess.SubprocessError):
         return None
     return (res.stdout.strip() or None) if res.returncode == 0 else None
-
-
-def _versions():
-    from importlib import metadata
-
-    from . import __version__
-
-    out = {"toolkit": __version__, "python": platform.python_version(), "numpy": np.__version__,
-           "os": platform.platform()}
-    for dist in ("mitsuba", "drjit", "scikit-image", "flip-evaluator", "colour-science"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
-
-
-def _now():
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
 # -- the matrix --------------------------------------------------------------------------------------------------
@@ -606,9 +429,9 @@ def _check_writable(root):
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
-        raise OSError(f"output directory {str(root)!r} is not writable: {exc.strerror or exc}") from None
+        raise ConfigError(f"output directory {str(root)!r} is not writable: {exc.strerror or exc}") from None
     if not root.is_dir():
-        raise OSError(f"output path {str(root)!r} is not a directory")
+        raise ConfigError(f"output path {str(root)!r} is not a directory")
 
 
 def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="default", jobs=1, resume=False,
@@ -624,7 +447,7 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     out_dir : str or Path
         Run directory (created); see :mod:`bench.layout`.
     scenes : sequence
-        Items accepted by :func:`resolve_scene` (names, paths, ``(label, Reference)``).
+        Items accepted by :func:`scene_source` (names, paths, ``(label, Reference)``).
     samplers : sequence of str
         Registry specs, e.g. ``"dcm"``, ``"random+linear"``, ``"dcm[tc=0.1]"``.
     checkpoints : str or sequence of float
@@ -654,22 +477,22 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     checkpoints = parse_checkpoints(checkpoints)
     seeds = parse_seeds(seeds)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+        raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
     specs = parse_specs(samplers)
     if isinstance(scenes, (str, Path, Reference)) or (
         isinstance(scenes, tuple) and len(scenes) == 2 and isinstance(scenes[1], Reference)
     ):
         scenes = [scenes]
-    sources = [resolve_scene(s, quality=quality) for s in scenes]
+    sources = [scene_source(s, quality=quality) for s in scenes]
     if not sources:
-        raise ValueError("scenes: expected at least one scene")
+        raise ConfigError("scenes: expected at least one scene")
     labels = [s.label for s in sources]
     dupes = sorted({x for x in labels if labels.count(x) > 1})
     if dupes:
-        raise ValueError(f"scenes: two scenes share the label(s) {', '.join(dupes)}; rename a file")
+        raise ConfigError(f"scenes: two scenes share the label(s) {', '.join(dupes)}; rename a file")
     layout = RunLayout(out_dir)
     _check_writable(layout.root)
-    _check_header(layout.results)
+    check_header(layout.results)
     show = sys.stderr.isatty() if progress is None else bool(progress)
 
     # References first: a NaN radiance or an unreadable file fails before any sampler runs.
@@ -699,7 +522,7 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
         return current
 
     _update_json(layout.references, add_refs)
-    started = _now()
+    started = now_iso()
     invocation = {
         "invocation": f"{socket.gethostname()}:{os.getpid()}:{time.time_ns()}",
         "command": command if command is not None else shlex.join(sys.argv),
@@ -723,10 +546,10 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
         history = list(current.get("history", []))
         if current.get("start_time"):
             history.append({k: current.get(k) for k in invocation})
-        versions = _versions()
+        stamps = versions()
         refs = dict(current.get("references", {}))
         refs.update(invocation["references"])
-        return {"toolkit": versions["toolkit"], "versions": versions, **invocation,
+        return {"toolkit": stamps["toolkit"], "versions": stamps, **invocation,
                 "references": refs, "history": history}
 
     _update_json(layout.manifest, add_manifest)
@@ -795,7 +618,7 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
         status = "complete"
     finally:
         bar.close()
-        end = _now()
+        end = now_iso()
         _update_json(layout.manifest, lambda m: _finish_manifest(m, invocation["invocation"], end, status))
     return RunSummary(layout.root, len(tasks), skipped, len(failures), failures)
 

@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from oracle.errors import ConfigError
+
 __all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "run_to_stage", "time_scene", "time_scenes",
            "write_timing"]
 
@@ -152,34 +154,16 @@ def _full_render(mscene, sensor, integrator, spp, *, seed, chunk_spp):
     """Mean of a full render at ``spp`` in passes of at most ``chunk_spp``; returns (image, seconds)."""
     import mitsuba as mi
 
+    from oracle.rendering.render import spp_passes
     from oracle.stats import derive_seed
 
     acc = None
     t0 = time.perf_counter()
-    for k, n in enumerate(_chunks(spp, chunk_spp)):
+    for k, n in enumerate(spp_passes(spp, max_pass=chunk_spp)):
         img = np.asarray(mi.render(mscene, sensor=sensor, integrator=integrator, spp=n,
                                    seed=derive_seed(seed, 1 << 20, k)), dtype=np.float64)[..., :3]
         acc = img * n if acc is None else acc + img * n
     return (acc / spp).astype(np.float32), time.perf_counter() - t0
-
-
-def _chunks(spp, chunk_spp):
-    """``spp`` as passes of powers of four of at most ``chunk_spp``.
-
-    The reference sensor's ``ldsampler`` rounds other counts up to a power of
-    two squared, so any other split would trace more samples than asked.
-    """
-    top = 4
-    while top * 4 <= chunk_spp:
-        top *= 4
-    out = [top] * (spp // top)
-    rest, bit = spp % top, top
-    while rest >= 4:
-        bit //= 4
-        while rest >= bit:
-            out.append(bit)
-            rest -= bit
-    return out
 
 
 def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, stage="end_4x4_blocks",
@@ -233,10 +217,10 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     spp = int(preset["spp"] if spp is None else spp)
     if spp < 4 or spp % 4:
         # The reference sensor's ldsampler renders at least 4 spp per pass, in powers of four.
-        raise ValueError(f"spp must be a positive multiple of 4 (the full render's ldsampler), got {spp}")
+        raise ConfigError(f"spp must be a positive multiple of 4 (the full render's ldsampler), got {spp}")
     chunk_spp = int(chunk_spp)
     if chunk_spp < 4:
-        raise ValueError(f"chunk_spp must be at least 4, got {chunk_spp}")
+        raise ConfigError(f"chunk_spp must be at least 4, got {chunk_spp}")
     spec = registry.parse_spec(sampler)
 
     def say(msg):
@@ -361,3 +345,18 @@ def write_timing(results, out_dir, *, command=None):
             writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
     os.replace(tmp, csv_path)
     return json_path, csv_path
+
+
+def format_summary(results):
+    """The table ``dcm-bench timing`` prints, one line per scene under a header."""
+    out = [f"{'scene':<10} {'full_s':>8} {'dcm_s':>8} {'ratio':>7} {'pixels':>7} {'rel_l1':>8}  target "
+           f"(ratio <= 1/{1 / TARGET_RATIO:g}, rel L1 <= {TARGET_REL_L1:g})"]
+    for r in results:
+        mark = "met" if r["meets_target"] else "not met"
+        if not r["reached"]:
+            mark += f" ({r['stage']} never reached)"
+        frac = f"1/{1 / r['ratio']:.1f}" if r["ratio"] > 0 else "-"
+        out.append(f"{r['scene']:<10} {r['full_s']:8.2f} {r['dcm_s']:8.2f} {r['ratio']:7.3f} "
+                   f"{r['evaluated_pct']:6.1f}% {r['rel_l1']:8.4f}  {mark}  ({frac}; load average "
+                   f"{r['load_before']:.1f})")
+    return out

@@ -7,10 +7,24 @@ import numpy as np
 from oracle.protocol import Sampler, SamplerError
 from oracle.reconstruct import nearest_fill
 
+from ._kernels import (
+    boundary_coords_batch,
+    boundary_crossings,
+    boundary_range,
+    covered,
+    inner_start_batch,
+    new_pixels,
+    overlay,
+    paint_level,
+    paint_split,
+    pixels_at_batch,
+    predict_points,
+    segment_pixels,
+    segment_transition,
+    simplicity_batch,
+    spacing_pixels,
+)
 from .blocks import corner_flat, elementary_level, quad_level, subdivision_levels
-from ._kernels import (boundary_coords_batch, boundary_crossings, boundary_range, covered, inner_start_batch, new_pixels, overlay,
-                       paint_level, paint_split, pixels_at_batch, predict_points, segment_pixels, segment_transition, simplicity_batch,
-                       spacing_pixels)
 from .contour import LUMA
 from .elements import EDGE, LAZY, SMOOTH
 from .tests_simplicity import tangent_difference

@@ -6,8 +6,16 @@ Subpackages: :mod:`oracle.io` (EXR files, the reference cache, atomic writes) an
 """
 
 from .core import PixelOracle, Reference
-from .errors import (BudgetExceeded, ConfigError, DcmBenchError, InvalidReference, OracleError,
-                     ReferenceFileError, SamplerError, SceneError)
+from .errors import (
+                     BudgetExceeded,
+                     ConfigError,
+                     DcmBenchError,
+                     InvalidReference,
+                     OracleError,
+                     ReferenceFileError,
+                     SamplerError,
+                     SceneError,
+)
 from .protocol import Reconstructor, Sampler
 
 __all__ = [

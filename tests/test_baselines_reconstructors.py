@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from baselines.hdr import fit_log_tonemap
-from baselines.reconstructors import BiharmonicReconstructor, FSRReconstructor, biharmonic_fill, fsr_fill
+from baselines.reconstructors import (
+    BiharmonicReconstructor,
+    FSRReconstructor,
+    biharmonic_fill,
+    fsr_fill,
+)
 from bench.registry import make_reconstructor, make_sampler
 from oracle.core import PixelOracle, Reference
 from oracle.protocol import SamplerError

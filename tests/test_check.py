@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from bench import check, cli
-from bench.runner import COLUMNS, append_rows
+from oracle.errors import ConfigError
+from bench.results import COLUMNS, append_rows
 
 # Hand-made rows with known means: two seeds per (sampler, checkpoint).
 VALUES = {  # sampler -> checkpoint -> (rel_l1 of seed 0, seed 1), psnr of both
@@ -102,7 +103,7 @@ def test_bad_threshold_files(tmp_path):
         check.load_thresholds(write(tmp_path / "c.toml", order(6, "rel_l1", ["dcm"])))
     with pytest.raises(ValueError, match="not valid TOML"):
         check.load_thresholds(write(tmp_path / "d.toml", "[[threshold]\n"))
-    with pytest.raises(OSError, match="does not exist"):
+    with pytest.raises(ConfigError, match="does not exist"):
         check.load_thresholds(tmp_path / "missing.toml")
 
 

@@ -6,13 +6,12 @@ import json
 
 import numpy as np
 import pytest
+from _synth import scene_like
 
 from bench.benchmarks.clairvoyant import clairvoyant_series, main
 from bench.registry import sampler_names
 from oracle.io.exr import write_reference
 from oracle.reconstruct import linear_fill
-
-from _synth import scene_like
 
 
 def _step(shape=(48, 64), angle=0.6):

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from bench import cli, config, runner
 from test_runner import tiny_reference, write_exr
+
+from bench import cli, config, results
 
 
 @pytest.fixture(scope="module")
@@ -75,9 +75,9 @@ def test_config_matrix_with_overrides(tmp_path, capsys, tiny_exr):
                      "--sampler", "random", "-o", str(out), "--no-report"])
     assert code == 0, capsys.readouterr().err
     assert "2 run(s) done, 0 already complete, 0 failed" in capsys.readouterr().out
-    rows = runner.read_results(out / "results.csv")
+    rows = results.read_results(out / "results.csv")
     assert sorted({float(r["checkpoint_pct"]) for r in rows}) == [10.0, 30.0]
-    assert {r["sampler"] for r in rows} == {"random"} and {r["seed"] for r in rows} == {"0", "1"}
+    assert {r["sampler"] for r in rows} == {"random"} and {r["seed"] for r in rows} == {0, 1}
     man = json.loads((out / "manifest.json").read_text())
     assert man["matrix"] == "small" and man["config"] == str(cfg) and man["command"].startswith("dcm-bench")
     # Resume with the same flags has nothing left to do.
@@ -142,7 +142,7 @@ def test_user_mitsuba_scene(tmp_path, capsys, monkeypatch):
     refs = json.loads((out / "references.json").read_text())
     assert refs["cbox"]["kind"] == "xml" and refs["cbox"]["work_shape"] == [96, 144]
     assert refs["cbox"]["floor"]["rel_l1"] > 0
-    assert [r["scene"] for r in runner.read_results(out / "results.csv")] == ["cbox"]
+    assert [r["scene"] for r in results.read_results(out / "results.csv")] == ["cbox"]
 
 
 @pytest.mark.skipif(not NAN_EXR.is_file(), reason="third-party test data (../shared/data) is not present")

@@ -8,11 +8,10 @@ mask and image, and 100% gives the reference exactly, on odd sizes too.
 
 import numpy as np
 import pytest
+from _synth import scene_like
 
 from bench import registry
 from oracle import PixelOracle
-
-from _synth import scene_like
 
 # Slow reconstructors are exercised on a smaller image; their cost grows fast with size.
 _SLOW = ("fsr", "biharmonic")

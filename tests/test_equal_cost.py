@@ -7,13 +7,12 @@ import json
 
 import numpy as np
 import pytest
-
-from bench import equal_cost, plots
-from bench.cli import main
-from bench.runner import COLUMNS
-from oracle.noisy import NoisyStack
-
 from _synth import scene_like
+
+from bench import equal_cost, plots, results
+from bench.cli import main
+from bench.results import COLUMNS
+from oracle.noisy import NoisyStack
 
 N_SPP = 4
 
@@ -78,7 +77,7 @@ def test_run_directory_supports_plot_and_report(synthetic_run, tmp_path):
     assert (out / "artifacts" / "synth" / "reference.npz").is_file()
     paths = plots.plot_run(out, x="n_samples", metrics=["rel_l1"], out_dir=tmp_path, formats=("png",))
     assert [p.name for p in paths] == ["synth__rel_l1__n_samples.png"]
-    curves = plots.curve_data(plots.read_results(out), metric="rel_l1", scene="synth", x="n_samples")
+    curves = plots.curve_data(results.read_results(out), metric="rel_l1", scene="synth", x="n_samples")
     assert "allpixel[c=2]" in curves and "dcm[confidence=8]" in curves
     figs = equal_cost.equal_cost_figures(out, metrics=["rel_l1"], out_dir=tmp_path, formats=("png",))
     assert [p.name for p in figs] == ["synth__equal_cost__rel_l1.png"] and figs[0].stat().st_size > 1000
@@ -177,7 +176,7 @@ def test_cli_equal_cost_writes_a_plottable_run(private_cache, tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "rel_l1 at " in text and "allpixel[c=1]" in text
-    rows = plots.read_results(out)
+    rows = results.read_results(out)
     assert {r["sampler"] for r in rows} == {"allpixel[c=1]", "allpixel[c=2]", "dcm[confidence=2]"}
     assert (out / "plots" / "cornell__rel_l1__n_samples__log.png").is_file()
     refs = json.loads((out / "references.json").read_text())

@@ -11,7 +11,15 @@ import OpenEXR
 import pytest
 
 from oracle import Reference
-from oracle.io.exr import FORMAT, MAX_VALUES, ExrError, inspect_exr, read_header, read_reference, write_reference
+from oracle.io.exr import (
+    FORMAT,
+    MAX_VALUES,
+    ExrError,
+    inspect_exr,
+    read_header,
+    read_reference,
+    write_reference,
+)
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "openexr-images"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"third-party EXR data not found at {DATA}")

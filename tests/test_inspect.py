@@ -13,9 +13,9 @@ import pytest
 from PIL import Image
 
 from bench.cli import main
+from bench.tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
 from oracle import Reference
 from oracle.io.exr import write_reference
-from bench.tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "openexr-images"

@@ -6,7 +6,14 @@ import scipy.ndimage as ndi
 import trimesh
 
 from oracle.rendering import lines as L
-from oracle.rendering.scenes import SCENES, Camera, SceneDesc, SceneObject, build_scene, diffuse
+from oracle.rendering.scenes import (
+    SCENES,
+    Camera,
+    SceneDesc,
+    SceneObject,
+    build_scene,
+    diffuse,
+)
 
 CI = (96, 144)
 

@@ -5,7 +5,13 @@ import pytest
 
 from bench import registry
 from oracle import BudgetExceeded, InvalidReference, OracleError
-from oracle.noisy import NoisyStack, NoisyStackOracle, ci_passes, read_stack, write_stack
+from oracle.noisy import (
+    NoisyStack,
+    NoisyStackOracle,
+    ci_passes,
+    read_stack,
+    write_stack,
+)
 from oracle.rendering.stack import render_stack
 
 SIGMA = 0.2

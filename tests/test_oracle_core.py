@@ -1,9 +1,8 @@
 import numpy as np
 import pytest
+from _synth import scene_like
 
 from oracle import BudgetExceeded, InvalidReference, OracleError, PixelOracle, Reference
-
-from _synth import scene_like
 
 
 def test_counts_distinct_pixels_and_requests():

@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from _fake_run import make_fake_run
 from PIL import Image
 
-from bench import plots
+from bench import plots, results
 from bench.cli import main
-from _fake_run import make_fake_run
+from bench.metrics import METRIC_COLUMNS
 
 
 @pytest.fixture(scope="module")
@@ -19,20 +20,20 @@ def run(tmp_path_factory):
 
 
 def _rows(lay, **match):
-    return [r for r in plots.ok_rows(plots.read_results(lay.root)) if all(r[k] == v for k, v in match.items())]
+    return [r for r in results.ok_rows(results.read_results(lay.root)) if all(r[k] == v for k, v in match.items())]
 
 
 def test_read_results_parses_numbers_and_keeps_failed_rows_apart(run):
-    rows = plots.read_results(run.root)
+    rows = results.read_results(run.root)
     assert all(isinstance(r["rel_l1"], float) for r in rows)
     assert {r["status"] for r in rows} == {"ok", "error"}
     failed = [r for r in rows if r["status"] == "error"]
     assert math.isnan(failed[0]["rel_l1"])
-    assert len(plots.ok_rows(rows)) == len(rows) - 1
+    assert len(results.ok_rows(rows)) == len(rows) - 1
 
 
 def test_curve_data_mean_and_spread_over_seeds(run):
-    rows = plots.read_results(run.root)
+    rows = results.read_results(run.root)
     curves = plots.curve_data(rows, metric="rel_l1", scene="tiny")
     assert list(curves) == ["dcm", "stratified", "random"]
     c = curves["dcm"]
@@ -48,7 +49,7 @@ def test_curve_data_mean_and_spread_over_seeds(run):
 
 
 def test_curve_data_other_axes_average_x_over_seeds(run):
-    rows = plots.read_results(run.root)
+    rows = results.read_results(run.root)
     c = plots.curve_data(rows, metric="rel_l2", scene="tiny", x="wall_s")["random"]
     walls = [r["wall_s"] for r in _rows(run, sampler="random", checkpoint_pct=10.0)]
     np.testing.assert_allclose(c["x"][2], np.mean(walls))
@@ -57,7 +58,7 @@ def test_curve_data_other_axes_average_x_over_seeds(run):
 
 
 def test_curve_data_rejects_unknown_metric_and_axis(run):
-    rows = plots.read_results(run.root)
+    rows = results.read_results(run.root)
     with pytest.raises(ValueError, match="valid metrics: rel_l1"):
         plots.curve_data(rows, metric="rmse", scene="tiny")
     with pytest.raises(ValueError, match="valid axes: evaluated_pct, n_samples, wall_s, oracle_s"):
@@ -66,7 +67,7 @@ def test_curve_data_rejects_unknown_metric_and_axis(run):
 
 
 def test_stage_points_in_percent_and_samples(run):
-    rows = plots.read_results(run.root)
+    rows = results.read_results(run.root)
     curves = plots.curve_data(rows, metric="rel_l1", scene="tiny")
     stages = plots.stage_points(run.root, rows, curves, scene="tiny")
     assert list(stages) == ["dcm"]  # only DCM's stages by default
@@ -92,7 +93,7 @@ def test_stage_points_in_percent_and_samples(run):
 
 
 def test_metric_figure_draws_floor_bands_and_stage_markers(run):
-    rows = plots.read_results(run.root)
+    rows = results.read_results(run.root)
     curves = plots.curve_data(rows, metric="rel_l1", scene="tiny")
     stages = plots.stage_points(run.root, rows, curves, scene="tiny")
     fig = plots.metric_figure(curves, metric="rel_l1", scene="tiny", log=True, floor=0.004, stages=stages)
@@ -117,7 +118,7 @@ def test_plot_run_writes_png_and_svg_per_metric_and_scene(run, tmp_path):
         assert im.size[0] > 300 and im.size[1] > 200
     assert "<svg" in (tmp_path / "tiny__psnr__oracle_s__log.svg").read_text()[:2000]
     every = plots.plot_run(run.root, formats=("png",), out_dir=tmp_path / "all")
-    assert len(every) == len(plots.METRICS)  # the fake run measures every metric
+    assert len(every) == len(METRIC_COLUMNS)  # the fake run measures every metric
 
 
 def test_plot_run_rejects_bad_input(run, tmp_path):

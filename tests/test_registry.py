@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
+from _synth import scene_like
 
 from bench import registry
 from oracle import PixelOracle, SamplerError
-
-from _synth import scene_like
 
 
 def test_names_include_the_paper_set_and_reconstructors():

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _synth import scene_like
 
 from bench import registry
 from oracle.core import OracleError, PixelOracle
-from oracle.protocol import SamplerError
 from oracle.noisy import NoisyStack, NoisyStackOracle, ci_passes
+from oracle.protocol import SamplerError
 from oracle.stats import LUMA_709_F64 as LUMINANCE_WEIGHTS
-
-from _synth import scene_like
 
 SIGMA = 0.05
 K = 8

@@ -24,11 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _fake_run import make_fake_run
 from PIL import Image
 
-from _fake_run import make_fake_run
-from bench import plots
+from bench import plots, results
 from bench.cli import main
+from bench.metrics import METRIC_COLUMNS
 from bench.report import metric_table, png_data_url, write_report
 
 # Debian's chromium, which .ci/setup installs; another binary can be named in DCM_BENCH_CHROMIUM.
@@ -76,16 +77,16 @@ def test_error_map_png_is_magma_clipped_at_vmax():
 
 
 def test_metric_table_means_best_and_floor(run):
-    rows = plots.read_results(run.root)
+    rows = results.read_results(run.root)
     floor = plots.read_references(run.root)["tiny"]["floor"]
     table = metric_table(rows, scene="tiny", floor=floor)
-    assert table["metrics"] == list(plots.METRICS)
+    assert table["metrics"] == list(METRIC_COLUMNS)
     assert table["floor"][table["metrics"].index("psnr")] == 52.0
     assert [(r["checkpoint_pct"], r["sampler"]) for r in table["rows"][:3]] == [
         (2.0, "dcm"), (2.0, "stratified"), (2.0, "random")]
     j, k = table["metrics"].index("rel_l1"), table["metrics"].index("psnr")
     r6 = next(r for r in table["rows"] if r["checkpoint_pct"] == 6 and r["sampler"] == "random")
-    hand = np.mean([r["rel_l1"] for r in plots.ok_rows(rows)
+    hand = np.mean([r["rel_l1"] for r in results.ok_rows(rows)
                     if r["scene"] == "tiny" and r["sampler"] == "random" and r["checkpoint_pct"] == 6])
     np.testing.assert_allclose(r6["values"][j], hand)
     assert r6["seeds"] == 2

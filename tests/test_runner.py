@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import metrics, registry, runner
+from bench import metrics, registry, results, runner
 from bench.layout import RunLayout
 from oracle.core import InvalidReference, Reference
+from oracle.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 SHAPE = (24, 36)
@@ -106,13 +107,13 @@ def test_rows_columns_and_monotone_counts(tmp_path):
     summary = run_tiny(tmp_path, ["random", "random+linear"], seeds=2)
     assert (summary.n_runs, summary.n_skipped, summary.n_failed) == (4, 0, 0)
     table = read_csv(tmp_path / "results.csv")
-    assert tuple(table[0]) == runner.COLUMNS
-    rows = runner.read_results(tmp_path / "results.csv")
+    assert tuple(table[0]) == results.COLUMNS
+    rows = results.read_results(tmp_path / "results.csv")
     assert len(rows) == 2 * 2 * 3
     assert {r["status"] for r in rows} == {"ok"}
     n_pix = SHAPE[0] * SHAPE[1]
     for spec in ("random", "random+linear"):
-        for seed in ("0", "1"):
+        for seed in (0, 1):
             run = sorted((r for r in rows if r["sampler"] == spec and r["seed"] == seed),
                          key=lambda r: float(r["checkpoint_pct"]))
             pcts = [float(r["evaluated_pct"]) for r in run]
@@ -124,8 +125,8 @@ def test_rows_columns_and_monotone_counts(tmp_path):
             assert [float(r["wall_s"]) for r in run] == sorted(float(r["wall_s"]) for r in run)
             assert float(run[0]["rel_l1"]) > float(run[1]["rel_l1"]) > 0
             assert float(run[-1]["rel_l1"]) == 0.0 and float(run[-1]["rel_l1_work"]) == 0.0
-            assert run[0]["n_samples"] == str(4 * int(run[0]["n_evaluated"]))
-    assert {r["work_height"] for r in rows} == {"24"} and {r["params"] for r in rows} == {"{}"}
+            assert run[0]["n_samples"] == 4 * run[0]["n_evaluated"]
+    assert {r["work_height"] for r in rows} == {24} and {r["params"] for r in rows} == {"{}"}
 
 
 def test_artifacts_references_and_manifest(tmp_path):
@@ -135,15 +136,15 @@ def test_artifacts_references_and_manifest(tmp_path):
     with np.load(lay.reference_npz("tiny")) as z:
         assert z["out"].shape == (8, 12, 3) and z["out"].dtype == np.float32
         assert tuple(z["work_shape"]) == SHAPE
-    rows = keyed(runner.read_results(lay.results))
+    rows = keyed(results.read_results(lay.results))
     for pct in (10, 50):
         with np.load(lay.checkpoint_npz("tiny", "random", 0, pct)) as z:
             mask = np.unpackbits(z["mask"])[: SHAPE[0] * SHAPE[1]].astype(bool)
-            assert mask.sum() == int(rows[("random", "0", float(pct))]["n_evaluated"])
+            assert mask.sum() == int(rows[("random", 0, float(pct))]["n_evaluated"])
             assert z["out"].dtype == np.float32 and z["out"].shape == (8, 12, 3)
             with np.load(lay.reference_npz("tiny")) as r:
                 assert metrics.rel_l1(r["out"], z["out"]) == pytest.approx(
-                    float(rows[("random", "0", float(pct))]["rel_l1"]))
+                    float(rows[("random", 0, float(pct))]["rel_l1"]))
     assert json.loads(lay.stages_json("tiny", "random", 0).read_text()) == {}
     refs = json.loads(lay.references.read_text())
     assert refs["tiny"]["sha256"] == ref.digest()
@@ -164,18 +165,18 @@ def test_failed_run_gives_error_rows_and_is_rerun_on_resume(tmp_path, flaky_plug
     monkeypatch.setenv("FLAKY_FAIL_AT", "3")
     summary = run_tiny(tmp_path, ["random", "flaky"])
     assert summary.n_failed == 1 and summary.failures[0][1] == "flaky"
-    rows = keyed(runner.read_results(tmp_path / "results.csv"))
-    assert rows[("flaky", "0", 5.0)]["status"] == "ok"
+    rows = keyed(results.read_results(tmp_path / "results.csv"))
+    assert rows[("flaky", 0, 5.0)]["status"] == "ok"
     for pct in (20.0, 100.0):
-        assert rows[("flaky", "0", pct)]["status"] == "error"
-        assert "RuntimeError: flaky failure" in rows[("flaky", "0", pct)]["error"]
-    assert runner.completed_runs(tmp_path, (5, 20, 100)) == {("tiny", "random", 0)}
+        assert rows[("flaky", 0, pct)]["status"] == "error"
+        assert "RuntimeError: flaky failure" in rows[("flaky", 0, pct)]["error"]
+    assert results.completed_runs(tmp_path, (5, 20, 100)) == {("tiny", "random", 0)}
     random_before = {k: v for k, v in rows.items() if k[0] == "random"}
 
     monkeypatch.delenv("FLAKY_FAIL_AT")
     summary = run_tiny(tmp_path, ["random", "flaky"], resume=True)
     assert (summary.n_runs, summary.n_skipped, summary.n_failed) == (1, 1, 0)
-    after = runner.read_results(tmp_path / "results.csv")
+    after = results.read_results(tmp_path / "results.csv")
     assert len(after) == 6 and {r["status"] for r in after} == {"ok"}
     assert {k: v for k, v in keyed(after).items() if k[0] == "random"} == random_before
 
@@ -183,10 +184,10 @@ def test_failed_run_gives_error_rows_and_is_rerun_on_resume(tmp_path, flaky_plug
 def test_sampler_that_stalls_fails_the_100_percent_checkpoint(tmp_path, flaky_plugin, monkeypatch):
     monkeypatch.setenv("FLAKY_IDLE_AT", "10")
     run_tiny(tmp_path, ["flaky"], checkpoints=(20, 100))
-    rows = keyed(runner.read_results(tmp_path / "results.csv"))
-    assert rows[("flaky", "0", 20.0)]["status"] == "ok"
-    assert rows[("flaky", "0", 100.0)]["status"] == "error"
-    assert "without finishing" in rows[("flaky", "0", 100.0)]["error"]
+    rows = keyed(results.read_results(tmp_path / "results.csv"))
+    assert rows[("flaky", 0, 20.0)]["status"] == "ok"
+    assert rows[("flaky", 0, 100.0)]["status"] == "error"
+    assert "without finishing" in rows[("flaky", 0, 100.0)]["error"]
 
 
 def cli(*args):
@@ -204,13 +205,13 @@ def test_resume_after_kill_runs_only_what_is_missing(tmp_path, flaky_plugin, sig
                             cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(runner.read_results(out / "results.csv")) < 2:
+        while time.monotonic() < deadline and len(results.read_results(out / "results.csv", missing_ok=True)) < 2:
             assert proc.poll() is None, proc.stderr.read().decode()
             time.sleep(0.2)
     finally:
         proc.send_signal(sig)
         proc.wait(timeout=120)
-    before = runner.read_results(out / "results.csv")
+    before = results.read_results(out / "results.csv")
     assert [(r["sampler"], r["status"]) for r in before] == [("random", "ok")] * 2
     if sig == signal.SIGTERM:  # ended like Ctrl-C: exit 130 and the manifest says so
         assert proc.returncode == 130
@@ -218,8 +219,8 @@ def test_resume_after_kill_runs_only_what_is_missing(tmp_path, flaky_plugin, sig
     summary = runner.run_matrix(out, scenes=[str(exr)], samplers=["random", "flaky"], checkpoints=(5, 20),
                                 resume=True, progress=False)
     assert (summary.n_runs, summary.n_skipped) == (1, 1)
-    after = runner.read_results(out / "results.csv")
-    assert after[:2] == before
+    after = results.read_results(out / "results.csv")
+    assert [repr(r) for r in after[:2]] == [repr(r) for r in before]  # repr: NaN cells compare equal
     assert [(r["sampler"], r["status"]) for r in after[2:]] == [("flaky", "ok")] * 2
 
 
@@ -234,10 +235,10 @@ def test_two_concurrent_runs_into_one_directory_keep_a_valid_csv(tmp_path):
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err.decode()
     table = read_csv(out / "results.csv")
-    assert tuple(table[0]) == runner.COLUMNS
-    assert all(len(line) == len(runner.COLUMNS) for line in table[1:])
-    assert sum(tuple(line) == runner.COLUMNS for line in table) == 1
-    rows = runner.read_results(out / "results.csv")
+    assert tuple(table[0]) == results.COLUMNS
+    assert all(len(line) == len(results.COLUMNS) for line in table[1:])
+    assert sum(tuple(line) == results.COLUMNS for line in table) == 1
+    rows = results.read_results(out / "results.csv")
     keys = [(r["sampler"], r["seed"], r["checkpoint_pct"]) for r in rows]
     # Each run's rows appear once: a later writer replaced the earlier one's rows of the same run.
     assert len(keys) == len(set(keys)) == 2 * 4 * 3
@@ -254,8 +255,8 @@ def test_process_pool_matches_serial_run(tmp_path):
     runner.run_matrix(tmp_path / "serial", jobs=1, **kw)
     summary = runner.run_matrix(tmp_path / "pool", jobs=2, **kw)
     assert summary.n_failed == 0
-    a = keyed(runner.read_results(tmp_path / "serial" / "results.csv"))
-    b = keyed(runner.read_results(tmp_path / "pool" / "results.csv"))
+    a = keyed(results.read_results(tmp_path / "serial" / "results.csv"))
+    b = keyed(results.read_results(tmp_path / "pool" / "results.csv"))
     assert a.keys() == b.keys() and len(a) == 8
     for k in a:
         for m in ("rel_l1", "rel_l2", "psnr", "flip", "n_evaluated"):
@@ -276,7 +277,7 @@ def test_bad_inputs_fail_before_any_work(tmp_path):
         runner.run_matrix(tmp_path / "d", scenes=[("tiny", bad)], samplers=["random"], checkpoints=(5,))
     assert not (tmp_path / "d" / "results.csv").exists()
     (tmp_path / "file").write_text("")
-    with pytest.raises(OSError, match="not writable"):
+    with pytest.raises(ConfigError, match="not writable"):
         run_tiny(tmp_path / "file" / "sub", ["random"])
 
 
@@ -284,11 +285,11 @@ def test_append_rows_repairs_a_cut_last_line(tmp_path):
     run_tiny(tmp_path, ["random"], checkpoints=(5,))
     with open(tmp_path / "results.csv", "a") as fh:
         fh.write("tiny,random+linear,{},0,5.0,4.9")  # a writer killed mid-row
-    assert len(runner.read_results(tmp_path / "results.csv")) == 1
+    assert len(results.read_results(tmp_path / "results.csv")) == 1
     run_tiny(tmp_path, ["random+linear"], checkpoints=(5,))
-    rows = runner.read_results(tmp_path / "results.csv")
+    rows = results.read_results(tmp_path / "results.csv")
     assert [r["sampler"] for r in rows] == ["random", "random+linear"]
-    assert all(len(line) == len(runner.COLUMNS) for line in read_csv(tmp_path / "results.csv"))
+    assert all(len(line) == len(results.COLUMNS) for line in read_csv(tmp_path / "results.csv"))
 
 
 def test_foreign_results_file_is_refused_before_any_work(tmp_path):

@@ -5,7 +5,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oracle.rendering.scenes import QUALITY, SCENES, Camera, build_scene, load_xml, scene_info
+from oracle.rendering.scenes import (
+    QUALITY,
+    SCENES,
+    Camera,
+    build_scene,
+    load_xml,
+    scene_info,
+)
 
 CBOX = Path(__file__).resolve().parents[2] / "shared" / "data" / "mitsuba-data" / "scenes" / "cbox" / "cbox.xml"
 

@@ -6,12 +6,11 @@ import csv
 import json
 
 import pytest
+from _synth import scene_like
 
 from bench import registry, timing
 from bench.cli import main
 from oracle.core import PixelOracle
-
-from _synth import scene_like
 
 
 def test_run_to_stage_stops_exactly_at_the_mark():
@@ -47,7 +46,9 @@ def test_run_to_stage_needs_a_bound_sampler():
 
 @pytest.mark.parametrize("spp, chunk", [(256, 64), (16, 64), (20, 64), (512, 64), (64, 16), (4, 4)])
 def test_full_render_passes_are_powers_of_four(spp, chunk):
-    parts = timing._chunks(spp, chunk)
+    from oracle.rendering.render import spp_passes
+
+    parts = spp_passes(spp, max_pass=chunk)
     assert sum(parts) == spp
     assert all(p <= chunk and p >= 4 and (p & (p - 1)) == 0 and p.bit_length() % 2 == 1 for p in parts)
 

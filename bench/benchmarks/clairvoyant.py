@@ -143,7 +143,13 @@ def main(argv=None):
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
     from bench.config import parse_checkpoints
-    from bench.runner import atomic_write_text, load_reference, reference_floor, resolve_scene, scale_of
+    from bench.runner import (
+        atomic_write_text,
+        load_reference,
+        reference_floor,
+        scale_of,
+        scene_source,
+    )
 
     try:
         pts = parse_checkpoints(args.checkpoints)
@@ -152,7 +158,7 @@ def main(argv=None):
     if args.rounds < 1:
         ap.error(f"--rounds must be a positive integer, got {args.rounds}")
     try:
-        sources = [resolve_scene(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
+        sources = [scene_source(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
     except (ValueError, OSError) as e:
         ap.error(str(e))
     rows = []

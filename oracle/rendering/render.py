@@ -19,11 +19,19 @@ from pathlib import Path
 import numpy as np
 
 from ..core import Reference
+from ..errors import SceneError
 from ..stats import derive_seed
-from .scenes import SCENE_VERSION, SCENES, SceneDesc, build_scene, load_xml, resolve_quality
+from .scenes import (
+    SCENE_VERSION,
+    SCENES,
+    SceneDesc,
+    build_scene,
+    load_xml,
+    resolve_quality,
+)
 from .variant import renderer_version, variant
 
-__all__ = ["variant", "renderer_version", "to_mitsuba", "make_sensor", "render_reference", "get_reference",
+__all__ = ["spp_passes", "to_mitsuba", "make_sensor", "render_reference", "get_reference",
            "resolve_scene", "primary_hits", "reference_key"]
 
 def resolve_scene(scene, *, work_shape):
@@ -35,7 +43,7 @@ def resolve_scene(scene, *, work_shape):
         return build_scene(s, work_shape=work_shape)
     if s.lower().endswith(".xml"):
         return load_xml(s, work_shape=work_shape)
-    raise ValueError(f"unknown scene {s!r}: expected one of {', '.join(SCENES)} or a Mitsuba .xml file")
+    raise SceneError(f"unknown scene {s!r}: expected one of {', '.join(SCENES)} or a Mitsuba .xml file")
 
 
 # Renders are split into passes of at most this many spp so the progress bar moves.
@@ -78,7 +86,7 @@ def to_mitsuba(desc):
         scene = mi.load_file(str(desc.xml_path), optimize=False)
         n = len(scene.shapes())
         if n != len(desc.objects):
-            raise ValueError(f"{desc.xml_path}: {n} shapes now, {len(desc.objects)} when described")
+            raise SceneError(f"{desc.xml_path}: {n} shapes now, {len(desc.objects)} when described")
         return scene, np.arange(n + 1, dtype=np.uint32)
     d = {"type": "scene"}
     for obj in desc.objects:
@@ -123,16 +131,19 @@ def make_sensor(desc, work_shape, *, sampler="ldsampler"):
     })
 
 
-def _chunks(n):
-    """Split ``n`` spp into passes of 4, 16, ... _PASS_SPP spp, plus a remainder below 4.
+def spp_passes(n, *, max_pass=_PASS_SPP):
+    """Split ``n`` spp into passes of powers of four of at most ``max_pass``, plus a remainder below 4.
 
     Mitsuba's ``ldsampler`` rounds any other count up to a square power of
-    two of at least 4; the remainder (``n % 4``) is rendered with independent
-    samples instead.
+    two of at least 4, so any other split would trace more samples than asked;
+    the remainder (``n % 4``) is rendered with independent samples instead.
     """
-    out = [_PASS_SPP] * (n // _PASS_SPP)
-    rest = n % _PASS_SPP
-    bit = _PASS_SPP
+    top = 4
+    while top * 4 <= max_pass:
+        top *= 4
+    out = [top] * (n // top)
+    rest = n % top
+    bit = top
     while bit > 4:
         bit //= 4
         while rest >= bit:
@@ -239,10 +250,10 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
     shape = tuple(work_shape) if work_shape is not None else tuple(preset["work_shape"])
     total = int(preset["spp"] if spp is None else spp)
     if total < 2 or total % 2:
-        raise ValueError(f"spp must be an even integer >= 2 (two independent halves), got {spp!r}")
+        raise SceneError(f"spp must be an even integer >= 2 (two independent halves), got {spp!r}")
     seed = int(seed)
     if seed < 0:
-        raise ValueError(f"seed must be >= 0, got {seed}")
+        raise SceneError(f"seed must be >= 0, got {seed}")
     desc = resolve_scene(scene, work_shape=shape)
     shape = tuple(desc.work_shape)
     variant()
@@ -258,7 +269,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
     sensor = make_sensor(desc, shape)
     sensor_rest = make_sensor(desc, shape, sampler="independent")
     half_spp = total // 2
-    chunks = _chunks(half_spp)
+    chunks = spp_passes(half_spp)
     halves = np.zeros((2,) + shape + (3,), np.float32)
     with tqdm(total=total + 1, unit="spp", desc=f"render {desc.name} {shape[1]}x{shape[0]}",
               file=sys.stderr, disable=not progress, leave=True) as bar:
@@ -274,7 +285,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
         bar.update(1)
     bad = int(np.count_nonzero(~np.isfinite(halves)))
     if bad:
-        raise RuntimeError(f"Mitsuba produced {bad} non-finite radiance values for scene {desc.name!r}")
+        raise SceneError(f"Mitsuba produced {bad} non-finite radiance values for scene {desc.name!r}")
     lines = line_buffer(desc, shape)
     radiance = (0.5 * (halves[0].astype(np.float64) + halves[1])).astype(np.float32)
     meta = {

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ..errors import SceneError
+
 __all__ = [
     "SCENES",
     "QUALITY",
@@ -48,7 +50,7 @@ QUALITY = {
 def resolve_quality(quality):
     """Return a copy of the preset named ``quality`` or raise ValueError listing the presets."""
     if quality not in QUALITY:
-        raise ValueError(f"quality must be one of {', '.join(QUALITY)}; got {quality!r}")
+        raise SceneError(f"quality must be one of {', '.join(QUALITY)}; got {quality!r}")
     return dict(QUALITY[quality])
 
 
@@ -536,9 +538,9 @@ def _check_work_shape(work_shape):
     try:
         h, w = (int(x) for x in work_shape)
     except (TypeError, ValueError):
-        raise ValueError(f"work_shape must be (rows, cols), got {work_shape!r}") from None
+        raise SceneError(f"work_shape must be (rows, cols), got {work_shape!r}") from None
     if h < 3 or w < 3 or h % 3 or w % 3:
-        raise ValueError(f"work_shape must be positive multiples of 3 (output = work / 3), got {(h, w)}")
+        raise SceneError(f"work_shape must be positive multiples of 3 (output = work / 3), got {(h, w)}")
     return (h, w)
 
 
@@ -557,7 +559,7 @@ def build_scene(name, *, work_shape=None):
     SceneDesc
     """
     if name not in _BUILDERS:
-        raise ValueError(f"unknown scene {name!r}; valid scenes: {', '.join(SCENES)}")
+        raise SceneError(f"unknown scene {name!r}; valid scenes: {', '.join(SCENES)}")
     shape = _check_work_shape(QUALITY["default"]["work_shape"] if work_shape is None else work_shape)
     return _BUILDERS[name](shape)
 
@@ -580,30 +582,30 @@ def load_xml(path, *, work_shape=None):
     SceneDesc
         With ``xml_path`` set; object ``k`` is ``scene.shapes()[k]``.
     """
-    from .variant import variant  # sets the Mitsuba variant once per process
-
     import mitsuba as mi
+
+    from .variant import variant  # sets the Mitsuba variant once per process
 
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"scene file {path} does not exist")
+        raise SceneError(f"scene file {path} does not exist")
     variant()
     try:
         scene = mi.load_file(str(path), optimize=False)
     except Exception as exc:  # Mitsuba raises RuntimeError with its parser message
-        raise ValueError(f"{path}: Mitsuba cannot load it: {exc}") from None
+        raise SceneError(f"{path}: Mitsuba cannot load it: {exc}") from None
     objs = []
     for k, shape in enumerate(scene.shapes()):
         sid = shape.id() or f"shape_{k}"
         if not shape.is_mesh():
-            raise ValueError(f"{path}: shape {sid!r} ({type(shape).__name__}) is not a triangle mesh; "
+            raise SceneError(f"{path}: shape {sid!r} ({type(shape).__name__}) is not a triangle mesh; "
                              "only mesh shapes can be rasterized for ids and lines")
         sp = mi.traverse(shape)
         v = np.array(sp["vertex_positions"], np.float32).reshape(-1, 3)
         f = np.array(sp["faces"], np.int64).reshape(-1, 3)
         objs.append(SceneObject(sid, v, f, None, None, bool(shape.has_vertex_normals())))
     if not scene.sensors():
-        raise ValueError(f"{path}: the scene has no sensor (camera)")
+        raise SceneError(f"{path}: the scene has no sensor (camera)")
     sensor = scene.sensors()[0]
     sp = mi.traverse(sensor)
     to_world = np.array(sp["to_world"].matrix, np.float64).reshape(4, 4)

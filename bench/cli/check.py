@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from oracle.errors import ConfigError
+
 
 def register(subparsers):
     p = subparsers.add_parser(
@@ -28,11 +30,16 @@ def register(subparsers):
 def check_command(args):
     from pathlib import Path
 
-    from .check import check_run, format_results, packaged_thresholds, update_thresholds
+    from ..check import (
+        check_run,
+        format_results,
+        packaged_thresholds,
+        update_thresholds,
+    )
 
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
-        raise OSError(f"run directory {str(run_dir)!r} does not exist")
+        raise ConfigError(f"run directory {str(run_dir)!r} does not exist")
     path = Path(args.thresholds) if args.thresholds else packaged_thresholds(run_dir)
     if args.update:
         try:

@@ -1,8 +1,9 @@
-"""The ``plot`` and ``report`` commands: redraw a run's figures, write its HTML page."""
+"""``dcm-bench plot``: redraw a run's error curves and pictures from its CSV and artifacts."""
 
 from __future__ import annotations
 
-from . import plots
+from .. import plots
+from ..metrics import METRIC_COLUMNS
 
 
 def register(subparsers):
@@ -16,7 +17,7 @@ def register(subparsers):
     p.add_argument("run_dir", metavar="RUN_DIR")
     p.add_argument("--log", action="store_true", help="logarithmic error axis")
     p.add_argument("--metric", action="append", dest="metrics", metavar="M",
-                   help=f"metric to draw (repeatable; default all measured): {', '.join(plots.METRICS)}")
+                   help=f"metric to draw (repeatable; default all measured): {', '.join(METRIC_COLUMNS)}")
     p.add_argument("--x", default="evaluated_pct", choices=tuple(plots.X_AXES),
                    help="abscissa: pixel percentage, samples or seconds (default evaluated_pct)")
     p.add_argument("--checkpoint", type=float, metavar="PCT",
@@ -27,20 +28,6 @@ def register(subparsers):
     p.add_argument("-o", "--out-dir", metavar="DIR", help="output folder (default RUN_DIR/plots)")
     p.set_defaults(func=_plot)
 
-    r = subparsers.add_parser(
-        "report",
-        help="write the self-contained HTML report of a run directory",
-        description="Write one self-contained HTML page (plots, metric tables, image comparison).",
-    )
-    r.add_argument("run_dir", metavar="RUN_DIR")
-    r.add_argument("-o", "--output", metavar="FILE", help="output file (default RUN_DIR/report.html)")
-    r.add_argument("--seed", type=int, help="seed whose images the comparison shows (default: smallest)")
-    r.add_argument("--metric", action="append", dest="metrics", metavar="M",
-                   help="metric drawn as error curves (repeatable; default all measured)")
-    r.add_argument("--checkpoint", action="append", dest="checkpoints", type=float, metavar="PCT",
-                   help="checkpoint whose images the comparison embeds (repeatable; default all)")
-    r.set_defaults(func=_report)
-
 
 def _plot(args):
     region = plots.parse_region(args.region) if args.region else None
@@ -50,12 +37,4 @@ def _plot(args):
                                        out_dir=args.out_dir)
     for path in paths:
         print(path)
-    return 0
-
-
-def _report(args):
-    from .report import write_report
-
-    print(write_report(args.run_dir, output=args.output, seed=args.seed, metrics=args.metrics,
-                       checkpoints=args.checkpoints))
     return 0

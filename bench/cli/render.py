@@ -1,17 +1,15 @@
-"""``dcm-bench scenes`` and ``dcm-bench render``: list the built-in scenes, render (or fetch) a reference EXR."""
+"""``dcm-bench render``: render (or fetch from the cache) a scene's reference EXR."""
 
 from __future__ import annotations
 
 import shutil
 from pathlib import Path
 
+from oracle.errors import ConfigError
+
 
 def register(subparsers):
     from oracle.rendering.scenes import QUALITY
-
-    p = subparsers.add_parser("scenes", help="list the built-in scenes and quality presets",
-                              description="List the built-in scenes and the quality presets.")
-    p.set_defaults(func=run_scenes)
 
     p = subparsers.add_parser(
         "render", help="render a scene's reference EXR (cached)",
@@ -27,32 +25,18 @@ def register(subparsers):
     p.set_defaults(func=run_render)
 
 
-def run_scenes(args):
-    from oracle.rendering.scenes import QUALITY, scene_info
-
-    print("scenes:")
-    for name, desc in scene_info():
-        print(f"  {name:9s} {desc}")
-    print("quality presets (work image rows x cols, output = work / scale):")
-    for q, p in QUALITY.items():
-        h, w = p["work_shape"]
-        s = p["scale"]
-        print(f"  {q:9s} work {h}x{w}, output {h // s}x{w // s}, {p['spp']} spp")
-    return 0
-
-
 def run_render(args):
     from oracle.rendering.render import get_reference
 
     if args.spp is not None and (args.spp < 2 or args.spp % 2):
-        raise ValueError(f"--spp must be an even integer >= 2 (the reference is two halves), got {args.spp}")
+        raise ConfigError(f"--spp must be an even integer >= 2 (the reference is two halves), got {args.spp}")
     out = None
     if args.output:
         out = Path(args.output)
         if out.suffix.lower() != ".exr":
-            raise ValueError(f"-o/--output must name an .exr file, got {out}")
+            raise ConfigError(f"-o/--output must name an .exr file, got {out}")
         if not out.parent.exists():
-            raise ValueError(f"-o/--output: directory {out.parent} does not exist")
+            raise ConfigError(f"-o/--output: directory {out.parent} does not exist")
     ref, path = get_reference(args.scene, quality=args.quality, spp=args.spp, seed=args.seed,
                               cache_dir=args.cache_dir, progress=not args.no_progress)
     h, w = ref.shape

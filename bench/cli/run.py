@@ -1,13 +1,13 @@
-"""The ``run`` command (a benchmark matrix into a run directory, then its plots and report) and ``samplers``."""
+"""``dcm-bench run``: a benchmark matrix into a run directory, then its plots and report."""
 
 from __future__ import annotations
 
-import shlex
 import signal
 import sys
 from pathlib import Path
 
-from .config import positive_int
+from ..config import positive_int
+from . import invoked_command
 
 DEFAULT_OUTPUT = Path("runs") / "latest"
 
@@ -39,16 +39,12 @@ def register(subparsers):
     p.add_argument("--no-report", action="store_true", help="skip the plots and the HTML report")
     p.set_defaults(func=run_command)
 
-    s = subparsers.add_parser("samplers", help="list samplers, reconstructors and the spec syntax",
-                              description="List registered samplers and reconstructors with their parameters.")
-    s.set_defaults(func=samplers_command)
-
 
 
 
 def build_matrix(args):
     """The matrix of ``args.config``/``args.matrix`` with the command-line flags applied."""
-    from .config import get_matrix, parse_checkpoints
+    from ..config import get_matrix, parse_checkpoints
 
     matrix = get_matrix(args.matrix, path=args.config)
     return matrix.replace(
@@ -62,13 +58,13 @@ def build_matrix(args):
 
 
 def run_command(args):
-    from .runner import parse_specs, resolve_scene, run_matrix
+    from ..runner import parse_specs, run_matrix, scene_source
 
     matrix = build_matrix(args)
     # Validate names before anything renders.
     parse_specs(matrix.samplers)
     for scene in matrix.scenes:
-        resolve_scene(scene, quality=matrix.quality)
+        scene_source(scene, quality=matrix.quality)
     out = Path(args.output) if args.output else DEFAULT_OUTPUT
     # A plain kill ends the run like Ctrl-C: finished rows are on disk already, the manifest says "interrupted".
     try:
@@ -88,7 +84,12 @@ def run_command(args):
               "and --resume will run them again", file=sys.stderr)
         code = 1
     if not args.no_report:
-        code = max(code, _plots_and_report(summary.run_dir))
+        from ..report import plots_and_report
+
+        ok, messages = plots_and_report(summary.run_dir)
+        for message in messages:
+            print(message, file=sys.stderr if message.startswith("dcm-bench: error") else sys.stdout)
+        code = max(code, 0 if ok else 1)
     return code
 
 
@@ -106,59 +107,7 @@ def _run(out, matrix, args, run_matrix):
         quality=matrix.quality,
         jobs=matrix.jobs,
         resume=args.resume,
-        command=shlex.join(["dcm-bench", *sys.argv[1:]]),
+        command=invoked_command(),
         matrix_name=matrix.name,
         config=matrix.source,
     )
-
-
-def _plots_and_report(run_dir):
-    code = 0
-    try:
-        from .plots import plot_run
-
-        paths = plot_run(run_dir)
-        print(f"{len(paths)} plot(s): {run_dir / 'plots'}")
-    except Exception as exc:  # results are on disk already; a plotting bug must not lose them
-        print(f"dcm-bench: error: plots failed ({type(exc).__name__}: {exc}); results are kept", file=sys.stderr)
-        code = 1
-    try:
-        from .report import write_report
-
-        print(f"report: {write_report(run_dir)}")
-    except Exception as exc:
-        print(f"dcm-bench: error: report failed ({type(exc).__name__}: {exc}); results are kept", file=sys.stderr)
-        code = 1
-    return code
-
-
-def _describe(obj):
-    doc = (type(obj).__doc__ or "").strip().splitlines()
-    params = ", ".join(f"{k}={v!r}" for k, v in obj.config.items()) or "(no parameters)"
-    return (doc[0] if doc else ""), params
-
-
-def samplers_command(args):
-    from . import registry
-
-    print("Samplers (paper comparison: " + ", ".join(registry.PAPER_SAMPLERS) + "):")
-    for name in registry.sampler_names():
-        try:
-            summary, params = _describe(registry.make_sampler(name))
-        except Exception as exc:  # a plugin that fails to import is listed, not fatal
-            summary, params = f"unavailable: {type(exc).__name__}: {exc}", ""
-        print(f"  {name:<14} {summary}")
-        if params:
-            print(f"  {'':<14} {params}")
-    print("Reconstructors (combine as SAMPLER+RECONSTRUCTOR):")
-    for name in registry.reconstructor_names():
-        try:
-            summary, params = _describe(registry.make_reconstructor(name))
-        except Exception as exc:
-            summary, params = f"unavailable: {type(exc).__name__}: {exc}", ""
-        print(f"  {name:<14} {summary}")
-        if params:
-            print(f"  {'':<14} {params}")
-    print("Spec syntax: NAME, NAME[key=value,...], NAME[...]+RECONSTRUCTOR[key=value,...]")
-    print("  e.g. dcm   dcm[tc=0.1]   stratified+fsr   random+linear")
-    return 0

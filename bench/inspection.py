@@ -1,36 +1,15 @@
-"""``dcm-bench inspect FILE.exr``: describe a reference EXR and write PNG previews of its radiance, ids and lines."""
+"""What ``dcm-bench inspect`` reports about an EXR: the printed description and the PNG previews."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
-from oracle.io.exr import read_and_inspect
+from oracle.errors import ConfigError
+
 from .tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
 
-HELP = "describe a reference EXR (channels, size, value range, NaN/Inf) and write PNG previews"
-
-
-def register(subparsers):
-    p = subparsers.add_parser(
-        "inspect",
-        help=HELP,
-        description=(
-            f"{HELP[0].upper()}{HELP[1:]}. Writes PREFIX_rgb.png (tone-mapped radiance: exposure "
-            "to the log-average luminance, Reinhard, sRGB), PREFIX_ids.png (a random colour per "
-            "object id) and PREFIX_lines.png (white lines) for the layers the file has."
-        ),
-    )
-    p.add_argument("file", metavar="FILE.exr", help="an EXR file (a dcm-bench reference or any RGB EXR)")
-    p.add_argument(
-        "-o", "--output", metavar="PREFIX", default=None,
-        help="prefix of the PNG files (default: the file's path without .exr, or the current "
-             "directory when the file's directory is not writable)",
-    )
-    p.add_argument("--exposure", type=float, default=None,
-                   help="radiance multiplier before tone mapping (default: automatic)")
-    p.add_argument("--no-png", action="store_true", help="print the description only")
-    p.set_defaults(func=run)
+__all__ = ["default_prefix", "describe", "preview_prefix", "write_previews"]
 
 
 def default_prefix(path):
@@ -92,29 +71,34 @@ def _write_png(path, image):
     Image.fromarray(image).save(path)
 
 
-def run(args):
-    ref, info = read_and_inspect(args.file, allow_nonfinite=True)
-    lines = describe(info, ref)
+def preview_prefix(file, output=None):
+    """The PNG prefix for ``file``: ``output`` (a prefix, or a directory to put ``<stem>_*.png`` in) or the default."""
+    prefix = Path(output) if output else default_prefix(file)
+    if output and (str(output).endswith(os.sep) or prefix.is_dir()):
+        prefix = prefix / Path(file).stem
+    if not prefix.parent.is_dir():
+        raise ConfigError(f"-o {output}: directory {prefix.parent} does not exist")
+    return prefix
+
+
+def write_previews(ref, prefix, *, exposure=None):
+    """Write ``PREFIX_rgb.png`` and, where the layers exist, ``PREFIX_ids.png`` and ``PREFIX_lines.png``.
+
+    Returns
+    -------
+    paths : list of Path
+    exposure : float
+        The exposure used (automatic when ``exposure`` is None).
+    """
+    exposure = exposure if exposure is not None else auto_exposure(ref.radiance)
+    images = {"rgb": tonemap_srgb(ref.radiance, exposure=exposure)}
+    if ref.ids is not None:
+        images["ids"] = id_colours(ref.ids)
+    if ref.lines is not None:
+        images["lines"] = lines_image(ref.lines)
     written = []
-    if not args.no_png:
-        prefix = Path(args.output) if args.output else default_prefix(args.file)
-        if args.output and (args.output.endswith(os.sep) or prefix.is_dir()):
-            prefix = prefix / Path(args.file).stem
-        if not prefix.parent.is_dir():
-            raise ValueError(f"-o {args.output}: directory {prefix.parent} does not exist")
-        exposure = args.exposure if args.exposure is not None else auto_exposure(ref.radiance)
-        images = {"rgb": tonemap_srgb(ref.radiance, exposure=exposure)}
-        if ref.ids is not None:
-            images["ids"] = id_colours(ref.ids)
-        if ref.lines is not None:
-            images["lines"] = lines_image(ref.lines)
-        for tag, image in images.items():
-            target = prefix.with_name(f"{prefix.name}_{tag}.png")
-            _write_png(target, image)
-            written.append(target)
-        lines.append(f"  exposure    {exposure:.6g}")
-    for line in lines:
-        print(line)
-    for target in written:
-        print(f"wrote {target}")
-    return 0
+    for tag, image in images.items():
+        target = prefix.with_name(f"{prefix.name}_{tag}.png")
+        _write_png(target, image)
+        written.append(target)
+    return written, exposure

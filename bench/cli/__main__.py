@@ -1,0 +1,7 @@
+"""``python -m bench.cli``: the same as ``dcm-bench``."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

@@ -1,0 +1,60 @@
+"""``dcm-bench timing``: a full Mitsuba render against DCM on the live oracle, up to a stage mark."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..config import nonnegative_int, positive_int
+from . import invoked_command
+
+DEFAULT_TIMING_OUTPUT = Path("runs") / "timing"
+
+
+def register(subparsers):
+    t = subparsers.add_parser(
+        "timing",
+        help="wall time of a full Mitsuba render against DCM up to the end of its 4x4 blocks (live oracle)",
+        description=(
+            "For each scene, in one process: time a full Mitsuba render at the reference spp, then DCM on the "
+            "live Mitsuba oracle rendering only the pixels it asks for at that spp, stopped at its end of 4x4 "
+            "blocks; report the time ratio and DCM's relative L1 error against the full render (filtered output "
+            "image). Writes DIR/timing.json and DIR/timing.csv."
+        ),
+    )
+    t.add_argument("--scene", action="append", metavar="NAME|FILE.xml",
+                   help="built-in scene or Mitsuba scene file (repeatable; default office and museum)")
+    t.add_argument("--quality", default="default", metavar="ci|default|paper",
+                   help="quality preset: work shape and reference spp (default 'default')")
+    t.add_argument("--spp", metavar="N", help="samples per pixel of both renders (default the preset's)")
+    t.add_argument("--seed", default="0", metavar="N", help="seed of the renders and of DCM (default 0)")
+    t.add_argument("--stage", default="end_4x4_blocks", metavar="MARK",
+                   help="DCM stage mark where the clock stops (default end_4x4_blocks)")
+    t.add_argument("--sampler", default="dcm", metavar="SPEC", help="DCM spec, e.g. dcm[tc=0.1] (default dcm)")
+    t.add_argument("-o", "--output", metavar="DIR", help=f"output folder (default {DEFAULT_TIMING_OUTPUT})")
+    t.set_defaults(func=timing_command)
+
+
+def timing_command(args):
+    from oracle.rendering.scenes import resolve_quality
+
+    from .. import registry
+    from ..runner import rerenderable_scene
+    from ..timing import format_summary, time_scene, write_timing
+
+    resolve_quality(args.quality)
+    spp = None if args.spp is None else positive_int(args.spp, "--spp")
+    seed = nonnegative_int(args.seed, "--seed")
+    registry.parse_spec(args.sampler)
+    scenes = [rerenderable_scene(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
+    out = Path(args.output) if args.output else DEFAULT_TIMING_OUTPUT
+    results = []
+    for scene in scenes:
+        results.append(time_scene(scene, quality=args.quality, spp=spp, seed=seed, stage=args.stage,
+                                  sampler=args.sampler, progress=True))
+        # Written after every scene, so an interrupted run keeps what it measured.
+        paths = write_timing(results, out, command=invoked_command())
+    for line in format_summary(results):
+        print(line)
+    for p in paths:
+        print(p)
+    return 0
