@@ -38,7 +38,8 @@ import heapq
 
 import numpy as np
 
-from oracle.protocol import Sampler, SamplerError
+from oracle.params import Param, choice, integer, number
+from oracle.protocol import Sampler
 from oracle.reconstruct import linear_fill
 from oracle.stats import LUMA_709
 
@@ -106,18 +107,14 @@ class AdaptiveSampler(Sampler):
     """Whitted adaptive supersampling, highest contrast first, bilinear cells (see the module docstring)."""
 
     name = "adaptive"
-    params = {"spacing": 8, "contrast": "mitchell", "tr": 0.4, "tg": 0.3, "tb": 0.6, "ty": 0.3}
-
-    def __init__(self, **params):
-        super().__init__(**params)
-        cfg = self.config
-        if isinstance(cfg["spacing"], bool) or not (isinstance(cfg["spacing"], int) and cfg["spacing"] >= 1):
-            raise SamplerError(f"adaptive: spacing must be an integer >= 1, got {cfg['spacing']!r}")
-        if cfg["contrast"] not in ("mitchell", "luminance"):
-            raise SamplerError(f"adaptive: contrast must be 'mitchell' or 'luminance', got {cfg['contrast']!r}")
-        for k in ("tr", "tg", "tb", "ty"):
-            if isinstance(cfg[k], bool) or not (isinstance(cfg[k], (int, float)) and cfg[k] > 0):
-                raise SamplerError(f"adaptive: {k} must be a positive number, got {cfg[k]!r}")
+    params = {
+        "spacing": Param(8, integer(min=1)),
+        "contrast": Param("mitchell", choice("mitchell", "luminance")),
+        "tr": Param(0.4, number(positive=True)),
+        "tg": Param(0.3, number(positive=True)),
+        "tb": Param(0.6, number(positive=True)),
+        "ty": Param(0.3, number(positive=True)),
+    }
 
     # -- state ------------------------------------------------------------------------
     def _setup(self):

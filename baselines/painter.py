@@ -91,7 +91,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from oracle.protocol import Sampler, SamplerError
+from oracle.params import Param, choice, integer, number
+from oracle.protocol import Sampler
 from oracle.reconstruct import linear_fill
 
 __all__ = ["PainterSampler"]
@@ -105,27 +106,14 @@ class PainterSampler(Sampler):
 
     name = "painter"
     params = {
-        "recon": "linear",
-        "filter_sigma": 0.5,
-        "context": 3,
-        "coverage": 0.02,
-        "error": "std",
-        "tol": 0.02,
-        "min_density": 256,
+        "recon": Param("linear", choice("filtered", "leaf", "linear")),
+        "filter_sigma": Param(0.5, number(min=0)),
+        "context": Param(3, integer(min=1)),
+        "coverage": Param(0.02, number(min=0)),
+        "error": Param("std", choice("std", "var")),
+        "tol": Param(0.02, number(min=0)),
+        "min_density": Param(256, number(min=0)),
     }
-
-    def __init__(self, **params):
-        super().__init__(**params)
-        cfg = self.config
-        if cfg["recon"] not in ("filtered", "leaf", "linear"):
-            raise SamplerError(f"painter: recon must be 'filtered', 'leaf' or 'linear', got {cfg['recon']!r}")
-        if cfg["error"] not in ("std", "var"):
-            raise SamplerError(f"painter: error must be 'std' or 'var', got {cfg['error']!r}")
-        if isinstance(cfg["context"], bool) or not (isinstance(cfg["context"], int) and cfg["context"] >= 1):
-            raise SamplerError(f"painter: context must be an integer >= 1, got {cfg['context']!r}")
-        for k in ("coverage", "tol", "filter_sigma", "min_density"):
-            if isinstance(cfg[k], bool) or not (isinstance(cfg[k], (int, float)) and cfg[k] >= 0):
-                raise SamplerError(f"painter: {k} must be a number >= 0, got {cfg[k]!r}")
 
     # -- the tree ---------------------------------------------------------------------
     def _setup(self):

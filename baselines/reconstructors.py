@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 from skimage.restoration import inpaint_biharmonic
 
+from oracle.params import Param, choice
 from oracle.protocol import Reconstructor, SamplerError
 from oracle.reconstruct import validate_samples
 
@@ -149,12 +150,7 @@ class FSRReconstructor(Reconstructor):
     """``fsr``: OpenCV frequency selective reconstruction in the log domain (``fsr[mode=best]`` for FSR_BEST)."""
 
     name = "fsr"
-    params = {"mode": "fast"}
-
-    def __init__(self, **params):
-        super().__init__(**params)
-        if self.config["mode"] not in _FSR_MODES:
-            raise SamplerError(f"fsr: mode must be one of {sorted(_FSR_MODES)}, got {self.config['mode']!r}")
+    params = {"mode": Param("fast", choice(*sorted(_FSR_MODES)))}
 
     def __call__(self, rows, cols, values, shape):
         return fsr_fill(rows, cols, values, shape, mode=self.config["mode"])

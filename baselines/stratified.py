@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from oracle.params import Param, confidence
 from oracle.protocol import Sampler
 from oracle.reconstruct import linear_fill
 
@@ -131,7 +132,7 @@ class StratifiedSampler(Sampler):
     """
 
     name = "stratified"
-    params: dict = {"confidence": 1}
+    params = {"confidence": Param(1, confidence())}
 
     def _setup(self):
         self._check_confidence()

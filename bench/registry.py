@@ -15,6 +15,7 @@ import functools
 import re
 from importlib import metadata
 
+from oracle.params import validate
 from oracle.protocol import Reconstructor, Sampler, SamplerError
 
 __all__ = [
@@ -167,10 +168,7 @@ def parse_spec(spec):
 
 
 def _check_params(cls, name, params):
-    unknown = sorted(set(params) - set(cls.params))
-    if unknown:
-        valid = ", ".join(sorted(cls.params)) or "(none)"
-        raise SamplerError(f"{name}: unknown parameter(s) {', '.join(unknown)}; valid parameters: {valid}")
+    validate(name, cls.params, params)
 
 
 @functools.lru_cache(maxsize=None)

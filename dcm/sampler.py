@@ -4,6 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from oracle.params import (
+    Param,
+    choice,
+    confidence,
+    flag,
+    integer,
+    number,
+    optional_flag,
+    power_of_two,
+)
 from oracle.protocol import Sampler, SamplerError
 from oracle.reconstruct import nearest_fill
 
@@ -104,21 +114,21 @@ class DCMSampler(Sampler):
 
     name = "dcm"
     params = {
-        "tc": 0.05,
-        "h": 8,
-        "block": 8,
-        "lazy_tol": 0.01,
-        "tm_factor": 0.05,
-        "use_lines": None,
-        "use_ids": None,
-        "lazy": True,
-        "first_order": True,
-        "zero_order": True,
-        "confidence": 1,
-        "noise_k": 4.0,
-        "order": "contrast",
-        "chunks": 4,
-        "quads": "full",
+        "tc": Param(0.05, number(min=0)),
+        "h": Param(8, integer(min=1, max=127)),
+        "block": Param(8, power_of_two()),
+        "lazy_tol": Param(0.01, number(min=0)),
+        "tm_factor": Param(0.05, number(min=0)),
+        "use_lines": Param(None, optional_flag()),
+        "use_ids": Param(None, optional_flag()),
+        "lazy": Param(True, flag()),
+        "first_order": Param(True, flag()),
+        "zero_order": Param(True, flag()),
+        "confidence": Param(1, confidence()),
+        "noise_k": Param(4.0, number(min=0)),
+        "order": Param("contrast", choice("contrast", "random")),
+        "chunks": Param(4, integer(min=1)),
+        "quads": Param("full", choice("full", "cross")),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -126,35 +136,8 @@ class DCMSampler(Sampler):
     _FIRST_ORDER_CHUNKS = 4
 
     # -- setup -----------------------------------------------------------------------
-    def _validate_config(self):
-        cfg = self.config
-        for key in ("tc", "lazy_tol", "tm_factor", "noise_k"):
-            v = cfg[key]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-                raise SamplerError(f"dcm: {key} must be a finite number >= 0, got {v!r}")
-        h = cfg["h"]
-        if isinstance(h, bool) or not isinstance(h, (int, np.integer)) or not 1 <= h <= 127:
-            raise SamplerError(f"dcm: h must be an integer in [1, 127], got {h!r}")
-        b = cfg["block"]
-        if isinstance(b, bool) or not isinstance(b, (int, np.integer)) or b < 1 or (b & (b - 1)):
-            raise SamplerError(f"dcm: block must be a power of two >= 1, got {b!r}")
-        for key in ("use_lines", "use_ids"):
-            if cfg[key] not in (None, True, False):
-                raise SamplerError(f"dcm: {key} must be None, True or False, got {cfg[key]!r}")
-        for key in ("lazy", "first_order", "zero_order"):
-            if cfg[key] not in (True, False):
-                raise SamplerError(f"dcm: {key} must be True or False, got {cfg[key]!r}")
-        if cfg["order"] not in ("contrast", "random"):
-            raise SamplerError(f"dcm: order must be 'contrast' or 'random', got {cfg['order']!r}")
-        if cfg["quads"] not in ("full", "cross"):
-            raise SamplerError(f"dcm: quads must be 'full' or 'cross', got {cfg['quads']!r}")
-        ch = cfg["chunks"]
-        if isinstance(ch, bool) or not isinstance(ch, (int, np.integer)) or ch < 1:
-            raise SamplerError(f"dcm: chunks must be an integer >= 1, got {ch!r}")
-        self._check_confidence()
-
     def _setup(self):
-        self._validate_config()
+        self._check_confidence()
         cfg = self.config
         H, W = self.shape
         # A one-pixel-wide image has no blocks with four corners: DCM degenerates to evaluating

@@ -11,6 +11,7 @@ import abc
 import numpy as np
 
 from .errors import SamplerError
+from .params import validate
 
 __all__ = ["Sampler", "Reconstructor", "SamplerError"]
 
@@ -43,9 +44,11 @@ class Sampler(abc.ABC):
 
     ``name`` (class attribute)
         Registry name; defaults to the entry-point name.
-    ``params`` (class attribute, dict name -> default)
-        Every accepted keyword and its default. Unknown keywords are rejected
-        by :meth:`__init__` with the list of valid ones.
+    ``params`` (class attribute, dict name -> :class:`oracle.params.Param`)
+        Every accepted keyword with its default and its check (a plain value
+        is a default with no check). :meth:`__init__` rejects unknown keywords
+        with the list of valid ones and values their check refuses, naming
+        the parameter and what it expected; ``self.config`` holds the result.
     ``needs_ids`` / ``needs_lines`` (class attributes)
         ``True`` if the sampler cannot run without object ids / a line
         buffer. Samplers that merely *use* them when present leave these
@@ -81,14 +84,7 @@ class Sampler(abc.ABC):
     needs_lines: bool = False
 
     def __init__(self, **params):
-        unknown = sorted(set(params) - set(self.params))
-        if unknown:
-            valid = ", ".join(sorted(self.params)) or "(none)"
-            raise SamplerError(
-                f"{type(self).__name__}: unknown parameter(s) {', '.join(unknown)}; "
-                f"valid parameters: {valid}"
-            )
-        self.config = {**self.params, **params}
+        self.config = validate(self.name or type(self).__name__, self.params, params)
         self.oracle = None
         self.finished = False
         self.notes: list[str] = []
@@ -182,15 +178,13 @@ class Sampler(abc.ABC):
         return np.nonzero(self.oracle.mask)
 
     def _check_confidence(self):
-        """Validate ``self.config['confidence']`` (an integer >= 1 or ``'auto'``) against the bound oracle.
+        """Check ``self.config['confidence']`` against the bound oracle: ``'auto'`` needs ``evaluate_adaptive``.
 
         For samplers with a ``confidence`` parameter (confidence relocation,
-        Guo 98 sec. 5); ``'auto'`` needs an oracle with ``evaluate_adaptive``.
+        Guo 98 sec. 5); its value was checked at construction.
         """
         c = self.config["confidence"]
         who = self.name or type(self).__name__
-        if c != "auto" and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1):
-            raise SamplerError(f"{who}: confidence must be an integer >= 1 or 'auto', got {c!r}")
         if c == "auto" and not callable(getattr(self.oracle, "evaluate_adaptive", None)):
             raise SamplerError(
                 f"{who}: confidence=auto needs an oracle with evaluate_adaptive (NoisyStackOracle or "
@@ -223,21 +217,14 @@ class Reconstructor(abc.ABC):
         (n, 3) float32 linear radiance; ``shape`` : (H, W). Known pixels keep
         their values exactly in the output. Never returns NaN.
 
-    A plugin **may** set ``params`` (dict name -> default) like a sampler.
+    A plugin **may** declare ``params`` (dict name -> :class:`oracle.params.Param`) like a sampler.
     """
 
     name: str = ""
     params: dict = {}
 
     def __init__(self, **params):
-        unknown = sorted(set(params) - set(self.params))
-        if unknown:
-            valid = ", ".join(sorted(self.params)) or "(none)"
-            raise SamplerError(
-                f"{type(self).__name__}: unknown parameter(s) {', '.join(unknown)}; "
-                f"valid parameters: {valid}"
-            )
-        self.config = {**self.params, **params}
+        self.config = validate(self.name or type(self).__name__, self.params, params)
 
     @abc.abstractmethod
     def __call__(self, rows, cols, values, shape):

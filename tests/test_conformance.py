@@ -107,3 +107,35 @@ def test_error_at_60pct_not_worse_than_at_5pct(spec):
         s.run_to(int(f * o.n_pixels))
         errs.append(np.abs(s.reconstruct() - ref.radiance).sum() / np.abs(ref.radiance).sum())
     assert errs[2] <= errs[0] + 1e-6
+
+
+def _declared(group_names, loader):
+    out = []
+    for name in group_names():
+        for key, p in loader(name).params.items():
+            out.append((name, key, p))
+    return out
+
+
+_PARAMS = (_declared(registry.sampler_names, lambda n: registry._load(registry.SAMPLER_GROUP, n))
+           + _declared(registry.reconstructor_names, lambda n: registry._load(registry.RECONSTRUCTOR_GROUP, n)))
+
+
+@pytest.mark.parametrize("name, key, declared", _PARAMS, ids=[f"{n}.{k}" for n, k, _ in _PARAMS])
+def test_every_parameter_declares_a_check_and_a_bad_value_is_refused_by_the_spec(name, key, declared):
+    from oracle.errors import SamplerError
+    from oracle.params import Param
+
+    assert isinstance(declared, Param) and declared.check is not None, f"{name}.{key} declares no check"
+    assert declared.check.accepts(declared.default), f"{name}.{key}: the default fails its own check"
+    is_recon = name in registry.reconstructor_names()
+    spec = (lambda v: f"random+{name}[{key}={v}]") if is_recon else (lambda v: f"{name}[{key}={v}]")
+    bad = ["notavalue"]
+    if declared.check.refused is not None:
+        bad.append(declared.check.refused)
+    for value in bad:
+        with pytest.raises(SamplerError, match=rf"{name}: parameter {key} must be .+, got"):
+            registry.parse_spec(spec(value))
+    # the default, given explicitly, is accepted
+    default = str(declared.default).lower() if isinstance(declared.default, bool) else declared.default
+    registry.parse_spec(spec("none" if default is None else default))
