@@ -48,42 +48,12 @@ SIGGRAPH 86, its reference [16]), at work-pixel granularity: one evaluation is o
   filter of ``filter_sigma`` pixels (0.5, about one pixel wide);
   ``recon='leaf'`` skips the filter. Evaluated pixels always keep their
   values.
-- Choices measured (relative L1 at 1.6 / 3 / 6 / 12 %):
-
-  Built-in ``office`` scene, default quality, 1024 spp, 288x432, two seeds:
-
-  ====================================  ======  ======  ======  ======
-  painter (defaults, recon='linear')    0.1362  0.1065  0.0780  0.0549
-  recon='filtered'                      0.1407  0.1107  0.0828  0.0582
-  recon='filtered', filter_sigma=1.0    0.1366  0.1082  0.0816  0.0568
-  recon='leaf'                          0.1452  0.1158  0.0879  0.0625
-  coverage=0.05                         0.1363  0.1053  0.0789  0.0563
-  adaptive (for comparison)             0.1566  0.1268  0.0903  0.0545
-  stratified                            0.1669  0.1345  0.1082  0.0831
-  random                                0.1860  0.1544  0.1238  0.0981
-  ====================================  ======  ======  ======  ======
-
-  Scene-like synthetic images of ``tests/test_baselines_scene.py``,
-  400x600, two layouts, four seeds (seed standard deviation about 0.004 /
-  0.002 / 0.0013 / 0.001), noise-free:
-
-  ====================================  ======  ======  ======  ======
-  painter (defaults, recon='linear')    0.0698  0.0522  0.0371  0.0221
-  recon='filtered'                      0.0677  0.0521  0.0365  0.0209
-  coverage=0.05                         0.0684  0.0556  0.0387  0.0202
-  coverage=0.05, recon='filtered'       0.0689  0.0558  0.0386  0.0202
-  coverage=0.05, recon='leaf'           0.0698  0.0566  0.0393  0.0207
-  coverage=0.01, recon='filtered'       0.0666  0.0507  0.0350  0.0211
-  coverage=0.05, context=2, filtered    0.0650  0.0542  0.0377  0.0225
-  coverage=0.05, min_density=0, filt.   0.0695  0.0542  0.0386  0.0200
-  coverage=0.05, min_density=64, filt.  0.1010  0.0565  0.0382  0.0206
-  ====================================  ======  ======  ======  ======
-
-  On the rendered scene linear interpolation is 6 % better than the
-  filtered leaf image (it also averages the reference's Monte Carlo noise);
-  on noise-free images the two are within the seed spread. A lower
-  ``coverage`` helps below 6 % and costs above 10 %; 0.02 is the
-  compromise. ``min_density=64`` wastes the first 1.6 % on flat regions.
+- The defaults were chosen by measurement (the README's "Painter's
+  settings" gives the command and the figures): linear interpolation beats
+  the filtered leaf image on rendered scenes, where it also averages the
+  reference's Monte Carlo noise, and ties it on noise-free images; a lower
+  ``coverage`` helps below 6 % and costs above 10 %, so 0.02 is the
+  compromise; ``min_density=64`` wastes the first 1.6 % on flat regions.
 """
 
 from __future__ import annotations

@@ -141,16 +141,11 @@ class StratifiedSampler(Sampler):
         self._vals = np.empty((self._order.size, 3), np.float32)
 
     def _step(self, max_evals):
-        take = min(int(max_evals), self.oracle.remaining, self._order.size - self._pos)
-        if take <= 0:
-            return
-        flat = self._order[self._pos : self._pos + take]
-        rows, cols = np.divmod(flat, self.shape[1])
-        rgb = self._evaluate(rows, cols)
-        self._vals[self._pos : self._pos + take] = rgb
-        self._pos += take
-        if self._pos >= self._order.size:
-            self.finished = True
+        rows, cols = self._next_in_order(self._order, self._pos, max_evals)
+        if rows.size:
+            self._vals[self._pos : self._pos + rows.size] = self._evaluate(rows, cols)
+            self._pos += rows.size
+        self.finished = self._pos >= self._order.size
 
     def _evaluate(self, rows, cols):
         """Radiance from the oracle at the ``confidence`` setting (see the class docstring)."""

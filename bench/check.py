@@ -99,6 +99,15 @@ def _metric(where, value):
     return value
 
 
+def _check_keys(where, table, valid, required):
+    bad = sorted(set(table) - valid)
+    if bad:
+        _fail(where, f"unknown key(s) {', '.join(bad)}; valid keys: {', '.join(sorted(valid))}")
+    missing = [k for k in required if k not in table]
+    if missing:
+        _fail(where, f"missing {', '.join(missing)}")
+
+
 def load_thresholds(path):
     """Read and validate a thresholds file.
 
@@ -124,12 +133,7 @@ def load_thresholds(path):
     thresholds, orders = [], []
     for i, t in enumerate(data.get("threshold", [])):
         where = f"{path}: threshold {i + 1}"
-        bad = sorted(set(t) - _THRESHOLD_KEYS)
-        if bad:
-            _fail(where, f"unknown key(s) {', '.join(bad)}; valid keys: {', '.join(sorted(_THRESHOLD_KEYS))}")
-        missing = [k for k in ("scene", "sampler", "checkpoint", "metric") if k not in t]
-        if missing:
-            _fail(where, f"missing {', '.join(missing)}")
+        _check_keys(where, t, _THRESHOLD_KEYS, ("scene", "sampler", "checkpoint", "metric"))
         if "max" not in t and "min" not in t:
             _fail(where, "needs max and/or min")
         entry = {"scene": str(t["scene"]), "sampler": str(t["sampler"]),
@@ -140,12 +144,7 @@ def load_thresholds(path):
         thresholds.append(entry)
     for i, o in enumerate(data.get("order", [])):
         where = f"{path}: order {i + 1}"
-        bad = sorted(set(o) - _ORDER_KEYS)
-        if bad:
-            _fail(where, f"unknown key(s) {', '.join(bad)}; valid keys: {', '.join(sorted(_ORDER_KEYS))}")
-        missing = [k for k in ("scene", "checkpoint", "metric", "samplers") if k not in o]
-        if missing:
-            _fail(where, f"missing {', '.join(missing)}")
+        _check_keys(where, o, _ORDER_KEYS, ("scene", "checkpoint", "metric", "samplers"))
         samplers = o["samplers"]
         if not isinstance(samplers, list) or len(samplers) < 2 or not all(isinstance(s, str) for s in samplers):
             _fail(where, f"samplers must list at least two sampler specs, got {samplers!r}")

@@ -63,7 +63,7 @@ __all__ = [
     "picture_figures",
 ]
 
-# The paper's x-axis is the pixel percentage (Section 3.3); issue 6 asks for samples and seconds too.
+# The paper's x-axis is the pixel percentage (Section 3.3); samples and seconds compare oracles of different cost.
 X_AXES = {
     "evaluated_pct": "pixels evaluated (%)",
     "n_samples": "samples",

@@ -45,7 +45,7 @@ from oracle.errors import ConfigError
 __all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "run_to_stage", "time_scene", "time_scenes",
            "write_timing"]
 
-#: Issue 6's target: DCM at most 1/7 of the full render's time at a relative L1 of at most 0.01.
+#: The time target: DCM at most 1/7 of the full render's time at a relative L1 of at most 0.01 (Guo 98 reports 1/4 to 1/15).
 TARGET_RATIO = 1.0 / 7.0
 TARGET_REL_L1 = 0.01
 

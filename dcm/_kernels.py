@@ -183,10 +183,7 @@ def spacing_pixels(r0s, r1s, c0s, c1s, idx, sp, W, out):
     n = 0
     for i in range(idx.size):
         b = idx[i]
-        r0 = r0s[b]
-        r1 = r1s[b]
-        c0 = c0s[b]
-        c1 = c1s[b]
+        r0, r1, c0, c1 = r0s[b], r1s[b], c0s[b], c1s[b]
         P = perimeter(r0, r1, c0, c1)
         for k in range(P):
             r, c = pixel_at(r0, r1, c0, c1, k)
@@ -383,10 +380,7 @@ def paint_level(img, r0s, r1s, c0s, c1s, kinds, ldds, poffs, prior, values, mask
     for b in range(r0s.size):
         if skip[b]:
             continue
-        r0 = r0s[b]
-        r1 = r1s[b]
-        c0 = c0s[b]
-        c1 = c1s[b]
+        r0, r1, c0, c1 = r0s[b], r1s[b], c0s[b], c1s[b]
         if not corners_known(mask, r0, r1, c0, c1):
             continue
         n += 1
@@ -432,10 +426,7 @@ def predict_points(r0s, r1s, c0s, c1s, ldds, poffs, prior, values, mask, h, max_
     j = 0
     for i in range(blk.size):
         b = blk[i]
-        r0 = r0s[b]
-        r1 = r1s[b]
-        c0 = c0s[b]
-        c1 = c1s[b]
+        r0, r1, c0, c1 = r0s[b], r1s[b], c0s[b], c1s[b]
         if b != last:
             P = perimeter(r0, r1, c0, c1)
             gather_boundary(r0, r1, c0, c1, values, mask, prior, poffs[b], seq, known)
@@ -577,10 +568,7 @@ def simplicity_batch(r0s, r1s, c0s, c1s, idx, values, mask, ids, use_ids, zero_o
     work = np.empty(max_p)
     for i in range(idx.size):
         b = idx[i]
-        r0 = r0s[b]
-        r1 = r1s[b]
-        c0 = c0s[b]
-        c1 = c1s[b]
+        r0, r1, c0, c1 = r0s[b], r1s[b], c0s[b], c1s[b]
         P = perimeter(r0, r1, c0, c1)
         m = 0
         s2 = 0.0
@@ -625,10 +613,7 @@ def boundary_crossings(r0s, r1s, c0s, c1s, blk, center, tb, values, mask, max_p,
     prior = np.zeros((1, 3))
     for e in range(blk.size):
         b = blk[e]
-        r0 = r0s[b]
-        r1 = r1s[b]
-        c0 = c0s[b]
-        c1 = c1s[b]
+        r0, r1, c0, c1 = r0s[b], r1s[b], c0s[b], c1s[b]
         P = perimeter(r0, r1, c0, c1)
         gather_boundary(r0, r1, c0, c1, values, mask, prior, -1, seq, known)
         luminance_seq(seq, P, sy)
@@ -773,10 +758,7 @@ def paint_split(img, r0s, r1s, c0s, c1s, kinds, cplx, skip, half, values, mask, 
     for b in range(r0s.size):
         if skip[b] or kinds[b] == 0 or not cplx[b]:
             continue
-        r0 = r0s[b]
-        r1 = r1s[b]
-        c0 = c0s[b]
-        c1 = c1s[b]
+        r0, r1, c0, c1 = r0s[b], r1s[b], c0s[b], c1s[b]
         rm = r0 + half if r0 + half < r1 else r1
         cm = c0 + half if c0 + half < c1 else c1
         if rm == r1 and cm == c1:

@@ -516,11 +516,9 @@ class DCMSampler(Sampler):
         in the block interior". We end it with the quads' whole boundaries
         (the block's own and its inner cross at spacing 1) in the block's own
         round, so a block known to be complex is resolved before weaker edge
-        blocks further down the order get their boundaries. Measured at
-        default quality, seed 0, rel L1 against ``quads='cross'``: office
-        0.0226 -> 0.0212 at 6 %, 0.0164 -> 0.0142 at 10 %; museum 0.0436 ->
-        0.0386 at 10 %, 0.0182 -> 0.0103 at 30 %. A 2x2 block's quads are
-        pixels, left to the next iteration.
+        blocks further down the order get their boundaries (the README's
+        ablation table compares it with ``quads='cross'``). A 2x2 block's
+        quads are pixels, left to the next iteration.
         """
         if self.config["quads"] != "full" or lv.size < 4 or idx.size == 0:
             return np.empty(0, np.int64)
@@ -603,9 +601,7 @@ class DCMSampler(Sampler):
             # (randomly ordered) candidates, so that the blocks the test fails get
             # their cross while the others are still being tested rather than
             # after the whole test. Each block's own order is the paper's.
-            # Measured (3 seeds, rel L1 at 20 %): museum .0703 -> .0622, office
-            # .0152 -> .0147; all in one slice, or slices without the boundary
-            # pixels first, was worse on one scene.
+            # All in one slice, or slices without the boundary pixels first, measured worse.
             parts = np.array_split(cand, min(self._FIRST_ORDER_CHUNKS, cand.size)) if cand.size else []
             before = self.oracle.n_evaluated
             if cand.size:

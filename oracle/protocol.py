@@ -177,6 +177,15 @@ class Sampler(abc.ABC):
         """Rows and columns of the pixels the reconstruction rests on."""
         return np.nonzero(self.oracle.mask)
 
+    def _next_in_order(self, order, pos, max_evals):
+        """Rows and columns of the next pixels of a fixed visiting ``order`` (flat indices) from ``pos``.
+
+        At most ``max_evals`` and what the oracle's limit allows, for samplers
+        whose order is fixed at setup (random, stratified).
+        """
+        take = max(0, min(int(max_evals), self.oracle.remaining, order.size - pos))
+        return np.divmod(order[pos : pos + take], self.shape[1])
+
     def _check_confidence(self):
         """Check ``self.config['confidence']`` against the bound oracle: ``'auto'`` needs ``evaluate_adaptive``.
 

@@ -30,16 +30,12 @@ class RandomSampler(Sampler):
         self._chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def _step(self, max_evals):
-        take = min(int(max_evals), self.oracle.remaining, self._order.size - self._pos)
-        if take <= 0:
-            return
-        flat = self._order[self._pos : self._pos + take]
-        rows, cols = np.divmod(flat, self.shape[1])
-        rgb, _ = self.oracle.evaluate(rows, cols)
-        self._chunks.append((rows, cols, rgb))
-        self._pos += take
-        if self._pos >= self._order.size:
-            self.finished = True
+        rows, cols = self._next_in_order(self._order, self._pos, max_evals)
+        if rows.size:
+            rgb, _ = self.oracle.evaluate(rows, cols)
+            self._chunks.append((rows, cols, rgb))
+            self._pos += rows.size
+        self.finished = self._pos >= self._order.size
 
     def _gather(self):
         if self._chunks:

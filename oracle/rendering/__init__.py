@@ -1,2 +1,1 @@
-"""Mitsuba 3 and pyrender: the variant switch, scene descriptions, reference rendering, visible lines,
-the live oracle and noisy-stack rendering."""
+"""Mitsuba 3 and pyrender: variant switch, scenes, reference rendering, lines, live oracle, noisy stacks."""
