@@ -55,10 +55,9 @@ def test_grid_comes_first_and_is_spread_when_cut_short():
 
 
 @pytest.mark.parametrize("edge", [21, 35])
-def test_only_cells_that_cross_the_edge_are_subdivided(edge):
+def test_only_cells_that_cross_the_edge_are_subdivided(edge, step_edge):
     H, W = 40, 57
-    img = np.full((H, W, 3), 0.1, np.float32)
-    img[:, edge:] = 0.9
+    img = step_edge((H, W), edge, 0.1, 0.9)
     ref = Reference(img)
     s = run(ref, H * W)
     mark = s.stage_marks["contrast_done"]

@@ -10,12 +10,6 @@ from baselines.painter import PainterSampler
 from oracle.core import PixelOracle, Reference
 
 
-def step_edge(shape, col, lo=0.1, hi=1.0):
-    img = np.full(shape + (3,), lo, np.float32)
-    img[:, col:] = hi
-    return Reference(img)
-
-
 def run(ref, n, seed=0, **params):
     s = PainterSampler(**params).bind(PixelOracle(ref), seed=seed)
     s.run_to(n)
@@ -28,8 +22,8 @@ def leaf_rects(s):
 
 
 @pytest.mark.parametrize("n", [1, 2, 50, 333, 900])
-def test_leaves_partition_the_image_with_one_sample_each(n):
-    ref = step_edge((30, 41), 17)
+def test_leaves_partition_the_image_with_one_sample_each(n, step_edge):
+    ref = Reference(step_edge((30, 41), 17))
     s = run(ref, n)
     r0, r1, c0, c1, samp = leaf_rects(s)
     cover = np.zeros((30, 41), int)
@@ -43,9 +37,9 @@ def test_leaves_partition_the_image_with_one_sample_each(n):
     np.testing.assert_array_equal(np.sort(samp), np.flatnonzero(s.oracle.mask))
 
 
-def test_more_samples_near_a_step_edge_than_in_flat_regions():
+def test_more_samples_near_a_step_edge_than_in_flat_regions(step_edge):
     H, W, edge = 64, 96, 53
-    ref = step_edge((H, W), edge)
+    ref = Reference(step_edge((H, W), edge))
     s = run(ref, int(0.08 * H * W))
     m = s.oracle.mask
     near = np.abs(np.arange(W) - (edge - 0.5)) < 3
@@ -71,8 +65,8 @@ def test_flat_image_is_covered_evenly():
     assert gap < 2.5 * np.sqrt(H * W / 200)
 
 
-def test_leaf_reconstruction_is_piecewise_constant_over_the_leaves():
-    ref = step_edge((20, 30), 11)
+def test_leaf_reconstruction_is_piecewise_constant_over_the_leaves(step_edge):
+    ref = Reference(step_edge((20, 30), 11))
     s = run(ref, 60, recon="leaf")
     img = s.reconstruct()
     r0, r1, c0, c1, samp = leaf_rects(s)
@@ -81,11 +75,11 @@ def test_leaf_reconstruction_is_piecewise_constant_over_the_leaves():
         np.testing.assert_array_equal(img[a:b, c:d], np.broadcast_to(ref.radiance[rr, cc], (b - a, d - c, 3)))
 
 
-def test_filtered_reconstruction_is_exact_on_a_constant_image_and_keeps_samples():
+def test_filtered_reconstruction_is_exact_on_a_constant_image_and_keeps_samples(step_edge):
     ref = Reference(np.full((21, 33, 3), 37.0, np.float32))
     s = run(ref, 40, recon="filtered")
     np.testing.assert_allclose(s.reconstruct(), 37.0, rtol=1e-6)
-    ref = step_edge((21, 33), 12)
+    ref = Reference(step_edge((21, 33), 12))
     s = run(ref, 80, recon="filtered")
     img = s.reconstruct()
     m = s.oracle.mask
@@ -93,9 +87,9 @@ def test_filtered_reconstruction_is_exact_on_a_constant_image_and_keeps_samples(
     assert img.min() >= 0.1 - 1e-6 and img.max() <= 1.0 + 1e-6
 
 
-def test_confidence_stage_mark_comes_once_the_edge_is_located():
+def test_confidence_stage_mark_comes_once_the_edge_is_located(step_edge):
     H, W, edge = 32, 48, 29
-    ref = step_edge((H, W), edge)
+    ref = Reference(step_edge((H, W), edge))
     s = run(ref, H * W)
     mark = s.stage_marks["confident"]
     # Not before the coverage density (one sample per 256 pixels), and well before the end.
@@ -108,10 +102,10 @@ def test_confidence_stage_mark_comes_once_the_edge_is_located():
     assert wrong(mark) < 0.5 * wrong(mark // 3)
 
 
-def test_default_reconstruction_is_the_toolkit_linear_one():
+def test_default_reconstruction_is_the_toolkit_linear_one(step_edge):
     from bench.registry import make_sampler
 
-    ref = step_edge((23, 31), 10)
+    ref = Reference(step_edge((23, 31), 10))
     a = run(ref, 90)
     b = make_sampler("painter+linear").bind(PixelOracle(ref), seed=0)
     b.run_to(90)

@@ -26,12 +26,6 @@ def scattered(shape, frac, seed=0):
     return np.nonzero(m)
 
 
-def two_level(shape, lo, hi, col):
-    img = np.full(shape + (3,), lo, np.float32)
-    img[:, col:] = hi
-    return img
-
-
 def test_tonemap_round_trip_in_radiance_units():
     v = np.array([[0.0, 1e-4, 0.3], [2.5, 37.0, 1000.0], [-0.01, 5.0, 12.0]], np.float32)
     tm = fit_log_tonemap(v)
@@ -53,8 +47,8 @@ def test_constant_hdr_image_comes_back_in_its_units(fill):
 
 @pytest.mark.parametrize("fill", FILLS)
 @pytest.mark.parametrize("shape", [(32, 48), (37, 53)])
-def test_two_level_hdr_image_keeps_units_and_known_pixels(fill, shape):
-    img = two_level(shape, 0.5, 37.0, 30)
+def test_two_level_hdr_image_keeps_units_and_known_pixels(fill, shape, step_edge):
+    img = step_edge(shape, 30, 0.5, 37.0)
     rows, cols = scattered(shape, 0.25, seed=1)
     vals = img[rows, cols]
     out = fill(rows, cols, vals, shape)
@@ -96,9 +90,9 @@ def test_all_known_returns_the_values(fill):
     np.testing.assert_array_equal(fill(rows, cols, img[rows, cols], (5, 7)), img)
 
 
-def test_fsr_best_mode_runs_on_a_tiny_image():
+def test_fsr_best_mode_runs_on_a_tiny_image(step_edge):
     shape = (16, 16)
-    img = two_level(shape, 1.0, 8.0, 9)
+    img = step_edge(shape, 9, 1.0, 8.0)
     rows, cols = scattered(shape, 0.3, seed=3)
     out = FSRReconstructor(mode="best")(rows, cols, img[rows, cols], shape)
     np.testing.assert_array_equal(out[rows, cols], img[rows, cols])
@@ -119,9 +113,9 @@ def test_bad_input_is_refused():
 
 
 @pytest.mark.parametrize("name", ["fsr", "biharmonic"])
-def test_registry_composition_with_a_sampler(name):
+def test_registry_composition_with_a_sampler(name, step_edge):
     shape = (19, 27)
-    ref = Reference(two_level(shape, 0.2, 9.0, 13))
+    ref = Reference(step_edge(shape, 13, 0.2, 9.0))
     assert isinstance(make_reconstructor(name), (FSRReconstructor, BiharmonicReconstructor))
     s = make_sampler(f"stratified+{name}").bind(PixelOracle(ref), seed=0)
     s.run_to(60)
@@ -148,8 +142,8 @@ def test_thin_and_tiny_images(fill, shape):
 
 
 @pytest.mark.parametrize("name", ["fsr", "biharmonic"])
-def test_composition_at_full_budget_is_the_reference(name):
-    ref = Reference(two_level((9, 14), 0.3, 40.0, 5))
+def test_composition_at_full_budget_is_the_reference(name, step_edge):
+    ref = Reference(step_edge((9, 14), 5, 0.3, 40.0))
     s = make_sampler(f"painter+{name}").bind(PixelOracle(ref), seed=1)
     s.run_to(9 * 14)
     assert s.finished

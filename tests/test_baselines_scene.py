@@ -1,4 +1,4 @@
-"""A scene-like synthetic image (polygons, smooth shading, thin lines, a highlight) and the baselines' ordering on it.
+"""The office-like synthetic image (polygons, smooth shading, thin lines, a highlight) and the baselines' ordering on it.
 
 Run as a script to print the measurements quoted in the baselines report::
 
@@ -16,70 +16,6 @@ import numpy as np
 import pytest
 
 from oracle.core import PixelOracle, Reference
-
-
-def scene_like(shape, *, seed=0, aa=2):
-    """Office-like test radiance: shaded walls and floor, flat and shaded polygons, discs, thin lines, an HDR lamp.
-
-    Parameters
-    ----------
-    shape : tuple of int
-        ``(H, W)``.
-    seed : int, optional
-        Seed of the random layout.
-    aa : int, optional
-        Supersampling factor per side (box-filtered down, like an anti-aliased render).
-
-    Returns
-    -------
-    radiance : (H, W, 3) float32 ndarray
-    """
-    H, W = shape
-    rng = np.random.default_rng(seed)
-    r, c = np.mgrid[0 : H * aa, 0 : W * aa].astype(np.float64)
-    r = (r + 0.5) / (H * aa)
-    c = (c + 0.5) / (W * aa)
-    img = np.empty(r.shape + (3,))
-    horizon = 0.62
-    wall = (0.35 + 0.25 * c + 0.15 * r)[..., None] * np.array([0.9, 0.85, 0.75])
-    floor = (0.15 + 0.3 * (r - horizon) + 0.05 * np.sin(9 * c))[..., None] * np.array([0.6, 0.45, 0.3])
-    img[...] = np.where((r < horizon)[..., None], wall, floor)
-    for _ in range(7):  # shaded convex quads (furniture faces)
-        cr, cc = rng.uniform(0.15, 0.85, 2)
-        ang = np.sort(rng.uniform(0, 2 * np.pi, 4))
-        rad = rng.uniform(0.06, 0.18, 4)
-        pr, pc = cr + rad * np.sin(ang), cc + rad * np.cos(ang) * H / W
-        neg = np.ones(r.shape, bool)
-        pos = np.ones(r.shape, bool)
-        for k in range(4):
-            a, b = k, (k + 1) % 4
-            cross = (pc[b] - pc[a]) * (r - pr[a]) - (pr[b] - pr[a]) * (c - pc[a])
-            neg &= cross <= 0
-            pos &= cross >= 0
-        inside = neg | pos
-        base = rng.uniform(0.05, 1.0, 3)
-        gr, gc = rng.normal(0, 1.5, 2)
-        shade = np.clip(1 + gr * (r - cr) + gc * (c - cc), 0.2, 2)
-        img[inside] = (shade[..., None] * base)[inside]
-    for _ in range(3):  # shaded spheres
-        cr, cc = rng.uniform(0.2, 0.8, 2)
-        rad = rng.uniform(0.04, 0.1)
-        d2 = ((r - cr) ** 2 + ((c - cc) * W / H) ** 2) / rad**2
-        inside = d2 < 1
-        nz = np.sqrt(np.clip(1 - d2, 0, 1))
-        base = rng.uniform(0.1, 1.0, 3)
-        img[inside] = ((0.15 + 0.85 * nz)[..., None] * base)[inside]
-    # Thin dark and bright lines (frames, cables): under a pixel wide.
-    for _ in range(5):
-        a0, a1 = rng.uniform(0, 1, 2)
-        ang = rng.uniform(0, np.pi)
-        dist = np.abs((r - a0) * np.cos(ang) - (c - a1) * np.sin(ang) * W / H)
-        on = dist < 0.6 / H
-        img[on] = rng.choice([0.02, 1.5]) * np.ones(3)
-    lamp = ((r - 0.12) ** 2 + ((c - 0.7) * W / H) ** 2) < 0.03**2
-    img[lamp] = [12.0, 11.0, 9.0]
-    img = img.reshape(H, aa, W, aa, 3).mean(axis=(1, 3))
-    return img.astype(np.float32)
 
 
 def rel_l1(a, b):
@@ -100,8 +36,8 @@ def run_spec(spec, ref, frac, *, seed=0):
 
 
 @pytest.fixture(scope="module")
-def scene():
-    return Reference(scene_like((96, 144), seed=3))
+def scene(office_like):
+    return Reference(office_like((96, 144), seed=3))
 
 
 def test_scene_is_hdr_and_has_detail(scene):
@@ -124,12 +60,15 @@ def test_baselines_beat_random_at_six_percent(scene, spec, floor):
 
 
 if __name__ == "__main__":
+    # run as a script, outside pytest: tests/ is on sys.path
+    from conftest import make_office_like
+
     H, W = (int(sys.argv[1]), int(sys.argv[2])) if len(sys.argv) > 2 else (400, 600)
     fracs = [float(f) for f in sys.argv[4].split(",")] if len(sys.argv) > 4 else [0.016, 0.06, 0.10]
     specs = sys.argv[3].split(",") if len(sys.argv) > 3 else [
         "random", "stratified", "adaptive", "painter", "painter[recon=leaf]", "painter+linear",
     ]
-    ref = Reference(scene_like((H, W), seed=3))
+    ref = Reference(make_office_like((H, W), seed=3))
     for spec in specs:
         for frac in fracs:
             err, n, ts, tr = run_spec(spec, ref, frac)

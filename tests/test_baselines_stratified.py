@@ -70,11 +70,11 @@ def test_a_prefix_is_as_well_spread_as_a_fresh_jittered_grid(frac):
     assert gap_r > 1.3 * gap_j and nn_r < 0.9 * nn_j
 
 
-def test_sampler_follows_the_order_and_reconstructs_linearly():
+def test_sampler_follows_the_order_and_reconstructs_linearly(ramp):
     H, W = 30, 45
     r, c = np.mgrid[0:H, 0:W].astype(np.float32)
-    plane = 1.0 + 0.1 * r + 0.05 * c  # Delaunay-linear is exact on a plane inside the hull
-    ref = Reference(np.repeat(plane[..., None], 3, axis=2))
+    # Delaunay-linear is exact on a plane inside the hull
+    ref = Reference(ramp((H, W), offset=(1.0,) * 3, d_row=(0.1,) * 3, d_col=(0.05,) * 3))
     s = StratifiedSampler().bind(PixelOracle(ref), seed=4)
     order, ends = stratified_order((H, W), np.random.default_rng(4))
     s.run_to(ends[4])

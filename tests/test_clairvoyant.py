@@ -6,19 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from _synth import scene_like
 
 from bench.benchmarks.clairvoyant import clairvoyant_series, main
 from bench.registry import sampler_names
 from oracle.io.exr import write_reference
 from oracle.reconstruct import linear_fill
-
-
-def _step(shape=(48, 64), angle=0.6):
-    r, c = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
-    d = (r - shape[0] / 2) * np.cos(angle) - (c - shape[1] / 2) * np.sin(angle)
-    img = np.where(d > 0, 1.0, 0.1).astype(np.float32)
-    return np.repeat(img[..., None], 3, axis=2), np.abs(d)
 
 
 def test_ramp_is_exact_at_any_budget():
@@ -29,15 +21,15 @@ def test_ramp_is_exact_at_any_budget():
         assert row["rel_l1"] < 1e-5 and row["rel_l2"] < 1e-5
 
 
-def test_full_budget_is_the_reference():
+def test_full_budget_is_the_reference(scene_like):
     img = scene_like((30, 41)).radiance
     (row,) = clairvoyant_series(img, [100], rounds=3)
     assert row["n_evaluated"] == 30 * 41
     assert row["rel_l1"] == 0.0
 
 
-def test_pixels_go_to_the_edge_and_beat_random():
-    img, dist = _step()
+def test_pixels_go_to_the_edge_and_beat_random(slanted_step):
+    img = slanted_step((48, 64), np.pi - 0.6, (24, 32))  # through the centre, bright towards the lower left
     rows = clairvoyant_series(img, [8], rounds=8)
     H, W = img.shape[:2]
     n = rows[0]["n_evaluated"]
@@ -48,7 +40,7 @@ def test_pixels_go_to_the_edge_and_beat_random():
     assert n == round(0.08 * H * W)
 
 
-def test_monotone_over_checkpoints_and_deterministic():
+def test_monotone_over_checkpoints_and_deterministic(scene_like):
     img = scene_like((48, 72)).radiance
     a = clairvoyant_series(img, [3, 6, 12, 25], rounds=20)
     b = clairvoyant_series(img, [3, 6, 12, 25], rounds=20)
@@ -57,25 +49,25 @@ def test_monotone_over_checkpoints_and_deterministic():
     assert all(x >= y for x, y in zip(l1, l1[1:]))
 
 
-def test_below_the_starting_grid():
+def test_below_the_starting_grid(scene_like):
     img = scene_like((40, 40)).radiance
     (row,) = clairvoyant_series(img, [1], rounds=2)
     assert row["n_evaluated"] == 16
 
 
 @pytest.mark.parametrize("kw, match", [({"rounds": 0}, "rounds"), ({"grid": 0}, "grid"), ({"rounds": 1.5}, "rounds")])
-def test_bad_options(kw, match):
+def test_bad_options(kw, match, scene_like):
     with pytest.raises(ValueError, match=match):
         clairvoyant_series(scene_like((20, 20)).radiance, [6], **kw)
 
 
 @pytest.mark.parametrize("pts", [[], [0], [101], [-2, 6]])
-def test_bad_checkpoints(pts):
+def test_bad_checkpoints(pts, scene_like):
     with pytest.raises(ValueError, match="checkpoints"):
         clairvoyant_series(scene_like((20, 20)).radiance, pts)
 
 
-def test_bad_image():
+def test_bad_image(scene_like):
     img = scene_like((20, 20)).radiance
     with pytest.raises(ValueError, match="float32"):
         clairvoyant_series(img.astype(np.float64), [6])
@@ -89,7 +81,7 @@ def test_not_a_sampler():
     assert not any("clairvoyant" in name for name in sampler_names())
 
 
-def test_main_on_an_exr(tmp_path, capsys):
+def test_main_on_an_exr(tmp_path, capsys, scene_like):
     ref = scene_like((36, 54))
     path = tmp_path / "tiny.exr"
     write_reference(path, ref)

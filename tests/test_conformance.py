@@ -8,7 +8,6 @@ mask and image, and 100% gives the reference exactly, on odd sizes too.
 
 import numpy as np
 import pytest
-from _synth import scene_like
 
 from bench import registry
 from oracle import PixelOracle
@@ -22,8 +21,7 @@ def _shape_for(spec):
     return (13, 19) if any(spec.endswith("+" + r) for r in _SLOW) else (37, 53)
 
 
-def _bound(spec, *, seed=0, ref=None, **kw):
-    ref = ref if ref is not None else scene_like(_shape_for(spec), **kw)
+def _bound(spec, ref, *, seed=0):
     oracle = PixelOracle(ref)
     return registry.make_sampler(spec).bind(oracle, seed=seed), oracle, ref
 
@@ -33,8 +31,8 @@ def _checkpoints(n):
 
 
 @pytest.mark.parametrize("spec", ALL_SPECS)
-def test_steps_respect_limit_and_counts_are_monotone(spec):
-    s, o, _ = _bound(spec)
+def test_steps_respect_limit_and_counts_are_monotone(spec, scene_like):
+    s, o, _ = _bound(spec, scene_like(_shape_for(spec)))
     last = 0
     for limit in (1, 7, 0, 50, 3, 200, 1000):
         spent = s.step(limit)
@@ -45,8 +43,8 @@ def test_steps_respect_limit_and_counts_are_monotone(spec):
 
 
 @pytest.mark.parametrize("spec", ALL_SPECS)
-def test_reconstruct_evaluates_nothing_and_is_finite_float32(spec):
-    s, o, ref = _bound(spec)
+def test_reconstruct_evaluates_nothing_and_is_finite_float32(spec, scene_like):
+    s, o, ref = _bound(spec, scene_like(_shape_for(spec)))
     H, W = ref.shape
     img0 = s.reconstruct()  # before any evaluation: still an image
     assert img0.shape == (H, W, 3) and img0.dtype == np.float32
@@ -60,10 +58,10 @@ def test_reconstruct_evaluates_nothing_and_is_finite_float32(spec):
 
 
 @pytest.mark.parametrize("spec", ALL_SPECS)
-def test_same_seed_same_result(spec):
+def test_same_seed_same_result(spec, scene_like):
     results = []
     for _ in range(2):
-        s, o, _ = _bound(spec, seed=11)
+        s, o, _ = _bound(spec, scene_like(_shape_for(spec)), seed=11)
         s.run_to(int(0.08 * o.n_pixels))
         results.append((o.mask.copy(), s.reconstruct()))
     np.testing.assert_array_equal(results[0][0], results[1][0])
@@ -71,8 +69,8 @@ def test_same_seed_same_result(spec):
 
 
 @pytest.mark.parametrize("spec", ALL_SPECS)
-def test_full_budget_gives_reference_exactly(spec):
-    s, o, ref = _bound(spec)
+def test_full_budget_gives_reference_exactly(spec, scene_like):
+    s, o, ref = _bound(spec, scene_like(_shape_for(spec)))
     s.run_to(o.n_pixels)
     assert s.finished
     assert o.n_evaluated == o.n_pixels
@@ -81,8 +79,8 @@ def test_full_budget_gives_reference_exactly(spec):
 
 @pytest.mark.parametrize("spec", registry.sampler_names())
 @pytest.mark.parametrize("shape", [(1, 1), (2, 9), (9, 2), (17, 31), (64, 40)])
-def test_odd_sizes(spec, shape):
-    s, o, ref = _bound(spec, ref=scene_like(shape))
+def test_odd_sizes(spec, shape, scene_like):
+    s, o, ref = _bound(spec, scene_like(shape))
     s.run_to(max(1, o.n_pixels // 10))
     assert np.isfinite(s.reconstruct()).all()
     s.run_to(o.n_pixels)
@@ -90,8 +88,8 @@ def test_odd_sizes(spec, shape):
 
 
 @pytest.mark.parametrize("spec", registry.sampler_names())
-def test_runs_without_ids_or_lines(spec):
-    s, o, ref = _bound(spec, ref=scene_like((29, 41), with_ids=False, with_lines=False))
+def test_runs_without_ids_or_lines(spec, scene_like):
+    s, o, ref = _bound(spec, scene_like((29, 41), with_ids=False, with_lines=False))
     s.run_to(o.n_pixels // 8)
     assert np.isfinite(s.reconstruct()).all()
     s.run_to(o.n_pixels)
@@ -99,9 +97,9 @@ def test_runs_without_ids_or_lines(spec):
 
 
 @pytest.mark.parametrize("spec", registry.sampler_names())
-def test_error_at_60pct_not_worse_than_at_5pct(spec):
+def test_error_at_60pct_not_worse_than_at_5pct(spec, scene_like):
     # Not a quality ranking: only that more pixels never make the image much worse overall.
-    s, o, ref = _bound(spec, ref=scene_like((48, 64)))
+    s, o, ref = _bound(spec, scene_like((48, 64)))
     errs = []
     for f in (0.05, 0.25, 0.6):
         s.run_to(int(f * o.n_pixels))

@@ -84,10 +84,8 @@ def test_noise_guard_keeps_a_noisy_flat_image_smooth():
     assert guarded <= 0.02 * n
 
 
-def test_noise_guard_keeps_real_edges():
-    truth = np.full((96, 128), 0.3, np.float32)
-    truth[:, 61:] = 0.9
-    ref = noisy_reference(grey(truth), 0.02)
+def test_noise_guard_keeps_real_edges(step_edge):
+    ref = noisy_reference(step_edge((96, 128), 61, 0.3, 0.9), 0.02)
     s, n_edge = edge_blocks_after_classification(ref)
     lv = s._levels[0]
     crossing = (lv.c0 <= 61) & (lv.c1 >= 61)

@@ -14,11 +14,6 @@ def rgb(v, tint=(1.0, 0.9, 0.8)):
     return (np.asarray(v, np.float32)[..., None] * np.asarray(tint, np.float32)).astype(np.float32)
 
 
-def ramp(H, W):
-    rr, cc = np.mgrid[0:H, 0:W].astype(np.float32)
-    return np.stack([0.2 + 0.01 * rr + 0.004 * cc, 0.5 + 0.003 * cc, 0.3 + 0.002 * rr], axis=2).astype(np.float32)
-
-
 def run(img, budget=None, seed=0, ids=None, lines=None, **params):
     ref = Reference(img, ids=ids, lines=lines)
     s = DCMSampler(**params).bind(PixelOracle(ref), seed=seed)
@@ -51,8 +46,8 @@ def test_constant_image_exact_at_every_checkpoint():
         np.testing.assert_allclose(s.reconstruct(), img, rtol=0, atol=1e-6)
 
 
-def test_linear_ramp_exact_at_every_checkpoint():
-    img = ramp(45, 61)
+def test_linear_ramp_exact_at_every_checkpoint(ramp):
+    img = ramp((45, 61))
     s = run(img)
     n = img.shape[0] * img.shape[1]
     for b in (4, 9, 20, 40, 64, 100, 200, 400, 800, 1500, n):
@@ -60,8 +55,8 @@ def test_linear_ramp_exact_at_every_checkpoint():
         np.testing.assert_allclose(s.reconstruct(), img, rtol=0, atol=2e-6, err_msg=f"at {b} px, stage {s.stage}")
 
 
-def test_counts_monotone_exact_and_within_budget():
-    img = ramp(33, 47) + rgb(np.where(np.add.outer(np.arange(33), np.arange(47)) > 40, 0.5, 0.0))
+def test_counts_monotone_exact_and_within_budget(ramp):
+    img = ramp((33, 47)) + rgb(np.where(np.add.outer(np.arange(33), np.arange(47)) > 40, 0.5, 0.0))
     s = run(img)
     n = img.shape[0] * img.shape[1]
     last = 0
@@ -75,8 +70,8 @@ def test_counts_monotone_exact_and_within_budget():
     assert s.finished
 
 
-def test_budget_exceeded_never_raised_with_small_steps():
-    img = ramp(25, 30) * rgb(np.where(np.arange(30)[None, :] > 13, 1.0, 0.3) * np.ones((25, 1)))
+def test_budget_exceeded_never_raised_with_small_steps(ramp):
+    img = ramp((25, 30)) * rgb(np.where(np.arange(30)[None, :] > 13, 1.0, 0.3) * np.ones((25, 1)))
     ref = Reference(img)
     o = PixelOracle(ref, budget=600)
     s = DCMSampler().bind(o, seed=0)
@@ -98,8 +93,8 @@ def test_same_seed_same_result_and_seed_changes_order():
     assert not np.array_equal(r3.oracle.mask, r4.oracle.mask)
 
 
-def test_stage_marks_in_order_and_subdivision_cost():
-    img = ramp(37, 53)
+def test_stage_marks_in_order_and_subdivision_cost(ramp):
+    img = ramp((37, 53))
     s = run(img)
     s.run_to(img.shape[0] * img.shape[1])
     m = s.stage_marks
@@ -111,10 +106,10 @@ def test_stage_marks_in_order_and_subdivision_cost():
     assert s.stage == "done"
 
 
-def test_checkpoint_inside_subdivision_is_valid_and_improves():
+def test_checkpoint_inside_subdivision_is_valid_and_improves(ramp):
     rng = np.random.default_rng(2)
     H, W = 70, 90
-    img = ramp(H, W) + rgb(np.where((np.arange(H)[:, None] - 35) ** 2 + (np.arange(W)[None, :] - 45) ** 2 < 400, 0.8, 0))
+    img = ramp((H, W)) + rgb(np.where((np.arange(H)[:, None] - 35) ** 2 + (np.arange(W)[None, :] - 45) ** 2 < 400, 0.8, 0))
     img = img + 0.001 * rng.standard_normal(img.shape).astype(np.float32)
     s = run(img)
     errs = []
@@ -362,29 +357,29 @@ def test_lazy_off_evaluates_quad_boundaries():
 # -- bad input ---------------------------------------------------------------------------------
 
 
-def test_rgb_only_reference_runs_with_notes():
-    s = run(ramp(20, 20), 400)
+def test_rgb_only_reference_runs_with_notes(ramp):
+    s = run(ramp((20, 20)), 400)
     assert "no id channel: object test off" in s.notes
     assert "no line buffer: visible-line classification off" in s.notes
     assert not s.use_ids and not s.use_lines
 
 
-def test_forcing_missing_data_is_an_error():
+def test_forcing_missing_data_is_an_error(ramp):
     with pytest.raises(SamplerError, match="use_ids=True"):
-        run(ramp(20, 20), use_ids=True)
+        run(ramp((20, 20)), use_ids=True)
     with pytest.raises(SamplerError, match="use_lines=True"):
-        run(ramp(20, 20), use_lines=True)
+        run(ramp((20, 20)), use_lines=True)
 
 
-def test_line_buffer_of_wrong_shape():
-    ref = Reference(ramp(20, 20))
+def test_line_buffer_of_wrong_shape(ramp):
+    ref = Reference(ramp((20, 20)))
     ref.lines = np.zeros((10, 20), bool)  # set after construction, past Reference's own check
     with pytest.raises(SamplerError, match="line buffer must have shape"):
         DCMSampler().bind(PixelOracle(ref))
 
 
-def test_non_finite_radiance_fails_clearly():
-    img = ramp(20, 20)
+def test_non_finite_radiance_fails_clearly(ramp):
+    img = ramp((20, 20))
     img[3, 4, 1] = np.nan
     with pytest.raises(InvalidReference, match="non-finite"):
         run(img)
@@ -392,9 +387,9 @@ def test_non_finite_radiance_fails_clearly():
 
 @pytest.mark.parametrize("bad", [{"block": 6}, {"h": 0}, {"tc": -1.0}, {"use_lines": "yes"}, {"confidence": 0},
                                  {"lazy": 1.5}])
-def test_bad_parameters(bad):
+def test_bad_parameters(bad, ramp):
     with pytest.raises(SamplerError):
-        run(ramp(20, 20), **bad)
+        run(ramp((20, 20)), **bad)
 
 
 def test_unknown_parameter():
@@ -414,8 +409,8 @@ def test_one_pixel_wide_image_degenerates_to_ordered_evaluation():
     np.testing.assert_array_equal(s.reconstruct(), img)
 
 
-def test_confidence_routed_to_the_oracle():
-    s = run(ramp(20, 20), confidence=4)
+def test_confidence_routed_to_the_oracle(ramp):
+    s = run(ramp((20, 20)), confidence=4)
     with pytest.raises(OracleError, match="confidence=4"):
         s.step(10)
 
@@ -506,11 +501,11 @@ def test_evaluated_pixels_never_overwritten_mid_run():
     assert {"subdivision", "8x8_boundaries", "4x4_lazy", "4x4_edge_blocks", "4x4_classification"} <= stages
 
 
-def test_confidence_with_a_noisy_stack_oracle():
+def test_confidence_with_a_noisy_stack_oracle(ramp):
     from oracle.noisy import NoisyStack, NoisyStackOracle
 
     rng = np.random.default_rng(0)
-    clean = ramp(20, 28) + rgb(np.where(np.arange(28)[None, :] * np.ones((20, 1)) > 13, 0.6, 0.0))
+    clean = ramp((20, 28)) + rgb(np.where(np.arange(28)[None, :] * np.ones((20, 1)) > 13, 0.6, 0.0))
     passes = (clean[None] * (1 + 0.05 * rng.standard_normal((4,) + clean.shape))).astype(np.float32)
     stack = NoisyStack(passes=passes, spp_per_pass=4, reference=clean)
     o = NoisyStackOracle(stack)

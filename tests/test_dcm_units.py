@@ -8,15 +8,8 @@ from dcm.elements import bilinear_image, element_image
 from dcm.ldd import discrepancies, least_discrepancy_direction
 from dcm.tests_simplicity import object_test, tangent_difference, zero_order
 
-
-def step_block(phi, n=9, lo=0.2, hi=1.0, off=0.3):
-    """A straight step edge along direction ``phi`` (ldd convention) near the block centre."""
-    rr, cc = np.mgrid[0:n, 0:n].astype(float)
-    dr, dc = -np.sin(phi), np.cos(phi)
-    pr, pc = (n - 1) / 2 + off, (n - 1) / 2 - 0.7 * off  # off the pixel grid: no pixel on the edge
-    side = dr * (cc - pc) - dc * (rr - pr)
-    v = np.where(side > 0, hi, lo)
-    return np.repeat(v[..., None], 3, axis=2).astype(np.float32)
+# Step edges through a point near the centre of a 9x9 block, off the pixel grid: no pixel on the edge.
+EDGE_POINT = (4.3, 3.79)
 
 
 def boundary_mask(n, r0=0, r1=None, c0=0, c1=None):
@@ -51,16 +44,16 @@ def test_unevaluated_boundary_pixels_are_linear_along_the_contour():
 
 @pytest.mark.parametrize("i", range(8))
 @pytest.mark.parametrize("delta", [0.0, np.pi / 32, -np.pi / 32])
-def test_step_edge_ldd_is_nearest_discretized_direction(i, delta):
-    img = step_block(i * np.pi / 8 + delta)
+def test_step_edge_ldd_is_nearest_discretized_direction(i, delta, slanted_step):
+    img = slanted_step((9, 9), i * np.pi / 8 + delta, EDGE_POINT, lo=0.2)
     br, bc = boundary_pixels(0, 8, 0, 8)
     assert least_discrepancy_direction(img[br, bc, 0], 0, 8, 0, 8, h=8) == i
 
 
 @pytest.mark.parametrize("i", range(8))
 @pytest.mark.parametrize("delta", [0.0, np.pi / 32])
-def test_step_edge_element_error_small(i, delta):
-    img = step_block(i * np.pi / 8 + delta)
+def test_step_edge_element_error_small(i, delta, slanted_step):
+    img = slanted_step((9, 9), i * np.pi / 8 + delta, EDGE_POINT, lo=0.2)
     mask = boundary_mask(9)
     el = element_image(img, mask, 0, 8, 0, 8)
     bl = bilinear_image(img, mask, 0, 8, 0, 8)
@@ -72,15 +65,14 @@ def test_step_edge_element_error_small(i, delta):
         assert e_el < 1e-6  # axis-aligned and diagonal edges are reproduced exactly
 
 
-def test_element_keeps_boundary_and_reproduces_a_linear_ramp():
-    rr, cc = np.mgrid[0:13, 0:11].astype(np.float32)
-    ramp = np.stack([0.1 + 0.03 * rr + 0.02 * cc, 0.5 - 0.01 * cc, 0.2 + 0.0 * rr], axis=2).astype(np.float32)
+def test_element_keeps_boundary_and_reproduces_a_linear_ramp(ramp):
+    img = ramp((13, 11), offset=(0.1, 0.5, 0.2), d_row=(0.03, 0.0, 0.0), d_col=(0.02, -0.01, 0.0))
     mask = np.zeros((13, 11), bool)
     br, bc = boundary_pixels(1, 12, 2, 9)  # a clipped, non-square block
     mask[br, bc] = True
     for ldd in range(8):
-        el = element_image(ramp, mask, 1, 12, 2, 9, ldd=ldd)
-        np.testing.assert_allclose(el[1:13, 2:10], ramp[1:13, 2:10], atol=2e-6)
+        el = element_image(img, mask, 1, 12, 2, 9, ldd=ldd)
+        np.testing.assert_allclose(el[1:13, 2:10], img[1:13, 2:10], atol=2e-6)
 
 
 def test_constant_block_ties_go_to_lowest_index():

@@ -7,7 +7,6 @@ import json
 
 import numpy as np
 import pytest
-from _synth import scene_like
 
 from bench import equal_cost, plots, results
 from bench.cli import main
@@ -17,20 +16,26 @@ from oracle.noisy import NoisyStack
 N_SPP = 4
 
 
-def _stack(shape=(48, 72), passes=8, sigma=0.05, seed=5, flat=False):
-    truth = scene_like(shape, seed=seed).radiance
-    if flat:
-        truth = np.full_like(truth, 0.5)
-    rng = np.random.default_rng(seed)
-    noise = sigma * rng.standard_normal((passes,) + truth.shape)
-    return NoisyStack((truth[None] + noise).astype(np.float32), N_SPP, truth,
-                      meta={"scene": "synthetic", "pass_time_s": [0.5] * passes})
+@pytest.fixture(scope="module")
+def noisy_stack(scene_like):
+    """A builder of stacks: ``scene_like``'s radiance (or flat 0.5) plus Gaussian noise of std ``sigma`` per pass."""
+
+    def build(shape=(48, 72), passes=8, sigma=0.05, seed=5, flat=False):
+        truth = scene_like(shape, seed=seed).radiance
+        if flat:
+            truth = np.full_like(truth, 0.5)
+        rng = np.random.default_rng(seed)
+        noise = sigma * rng.standard_normal((passes,) + truth.shape)
+        return NoisyStack((truth[None] + noise).astype(np.float32), N_SPP, truth,
+                          meta={"scene": "synthetic", "pass_time_s": [0.5] * passes})
+
+    return build
 
 
 @pytest.fixture(scope="module")
-def synthetic_run(tmp_path_factory):
+def synthetic_run(tmp_path_factory, noisy_stack):
     out = tmp_path_factory.mktemp("equal_cost")
-    stack = _stack()
+    stack = noisy_stack()
     rows = equal_cost.run_equal_cost(stack, out, scene="synth", quality="synthetic")
     return out, stack, rows
 
@@ -85,9 +90,9 @@ def test_run_directory_supports_plot_and_report(synthetic_run, tmp_path):
     assert rc == 0 and (tmp_path / "r.html").stat().st_size > 1000
 
 
-def test_relocation_wins_on_a_flat_noisy_image(tmp_path):
+def test_relocation_wins_on_a_flat_noisy_image(tmp_path, noisy_stack):
     # Few pixels at K passes, interpolated, beat every pixel at the same cost where nothing varies.
-    stack = _stack(flat=True, sigma=0.3)
+    stack = noisy_stack(flat=True, sigma=0.3)
     rows = equal_cost.run_equal_cost(stack, tmp_path, scene="flat", samplers=["stratified[confidence=8]"],
                                      budgets=[1, 2])
     lines = equal_cost.summarize(rows)
@@ -95,25 +100,25 @@ def test_relocation_wins_on_a_flat_noisy_image(tmp_path):
     assert all(line["wins"] for line in lines), lines
 
 
-def test_relocation_loses_where_the_stack_has_no_noise(tmp_path):
-    stack = _stack(sigma=0.0)
+def test_relocation_loses_where_the_stack_has_no_noise(tmp_path, noisy_stack):
+    stack = noisy_stack(sigma=0.0)
     rows = equal_cost.run_equal_cost(stack, tmp_path, scene="clean", samplers=["dcm[confidence=8]"], budgets=[1])
     (line,) = equal_cost.summarize(rows)
     assert line["allpixel"] == pytest.approx(0.0, abs=1e-7)
     assert not line["wins"] and line["best_value"] > 0.001
 
 
-def test_full_budget_at_full_confidence_is_a_tie(tmp_path):
+def test_full_budget_at_full_confidence_is_a_tie(tmp_path, noisy_stack):
     # At budget K a confidence-K sampler has evaluated every pixel: the all-pixel image itself.
-    rows = equal_cost.run_equal_cost(_stack(passes=4), tmp_path, scene="s", samplers=["dcm[confidence=4]"],
-                                     budgets=[2, 4])
+    rows = equal_cost.run_equal_cost(noisy_stack(passes=4), tmp_path, scene="s",
+                                     samplers=["dcm[confidence=4]"], budgets=[2, 4])
     lines = {line["allpixel_spec"]: line for line in equal_cost.summarize(rows)}
     assert lines["allpixel[c=4]"]["verdict"] == "tie" and not lines["allpixel[c=4]"]["wins"]
     assert lines["allpixel[c=2]"]["verdict"] in ("relocation", "all-pixel")
 
 
-def test_a_sampler_that_cannot_spend_more_stops_at_full_coverage(tmp_path):
-    stack = _stack(passes=4)
+def test_a_sampler_that_cannot_spend_more_stops_at_full_coverage(tmp_path, noisy_stack):
+    stack = noisy_stack(passes=4)
     rows = equal_cost.run_equal_cost(stack, tmp_path, scene="s", samplers=["dcm"], budgets=[0.5, 1, 2, 4])
     mine = [r for r in rows if r["sampler"] == "dcm"]
     # Confidence 1 covers every pixel at one pass; larger budgets cannot be spent, so no rows for them.
@@ -133,11 +138,11 @@ def test_bad_contestants_are_refused_before_any_work(samplers, match):
         equal_cost.check_relocation_specs(samplers, 8)
 
 
-def test_auto_needs_two_passes_and_budgets_stay_within_k(tmp_path):
+def test_auto_needs_two_passes_and_budgets_stay_within_k(tmp_path, noisy_stack):
     with pytest.raises(ValueError, match="at least 2 passes"):
         equal_cost.check_relocation_specs(["dcm[confidence=auto]"], 1)
     with pytest.raises(ValueError, match=r"budgets: each must be in \(0, K=8\]"):
-        equal_cost.run_equal_cost(_stack(), tmp_path, scene="s", samplers=["dcm"], budgets=[9])
+        equal_cost.run_equal_cost(noisy_stack(), tmp_path, scene="s", samplers=["dcm"], budgets=[9])
 
 
 def test_default_budgets_and_levels():

@@ -5,15 +5,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import mitsuba as mi
 import numpy as np
 import pytest
 
 from bench import registry
 from oracle import BudgetExceeded, OracleError
-
-mi = pytest.importorskip("mitsuba")
-
-from oracle.rendering.live import LiveMitsubaOracle, primary_ids, trace_pixels  # noqa: E402
+from oracle.rendering.live import LiveMitsubaOracle, primary_ids, trace_pixels
 
 H, W = 12, 16
 
@@ -276,7 +274,8 @@ def test_scalar_variant_fallback_works():
 
 
 def test_builtin_scene_matches_the_reference_renderer(scene):
-    render = pytest.importorskip("oracle.rendering.render")
+    from oracle.rendering import render
+
     shape, spp = (48, 72), 32
     oracle = LiveMitsubaOracle.for_scene("cornell", work_shape=shape, spp=spp, seed=1)
     assert oracle.shape == shape and oracle.lines is not None and oracle.lines.shape == shape

@@ -307,7 +307,8 @@ def test_render_stack_from_a_mitsuba_dict(llvm, tmp_path):
 
 
 def test_render_stack_of_a_builtin_scene_uses_the_cached_reference(llvm, tmp_path):
-    render = pytest.importorskip("oracle.rendering.render")
+    from oracle.rendering import render
+
     shape = (24, 36)
     stack = render_stack("cornell", work_shape=shape, passes=3, spp_per_pass=2, reference_spp=16, seed=4,
                          cache_dir=tmp_path, progress=False)
@@ -320,7 +321,6 @@ def test_render_stack_of_a_builtin_scene_uses_the_cached_reference(llvm, tmp_pat
 
 
 def test_render_stack_by_name_needs_no_variant_set_first(tmp_path):
-    pytest.importorskip("oracle.rendering.render")
     import subprocess
     import sys
     from pathlib import Path

@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
-from _synth import scene_like
 
 from oracle import BudgetExceeded, InvalidReference, OracleError, PixelOracle, Reference
 
 
-def test_counts_distinct_pixels_and_requests():
+def test_counts_distinct_pixels_and_requests(scene_like):
     o = PixelOracle(scene_like())
     rgb, ids = o.evaluate(np.array([1, 1, 2]), np.array([3, 3, 4]))
     assert rgb.shape == (3, 3) and rgb.dtype == np.float32
@@ -16,7 +15,7 @@ def test_counts_distinct_pixels_and_requests():
     assert o.mask.sum() == 2 and o.mask[1, 3] and o.mask[2, 4]
 
 
-def test_values_are_the_reference():
+def test_values_are_the_reference(scene_like):
     ref = scene_like()
     o = PixelOracle(ref)
     rows, cols = np.array([0, 5, 36]), np.array([0, 52, 7])
@@ -37,14 +36,14 @@ def test_values_are_the_reference():
         (np.array([0, 1]), np.array([1]), "same shape"),
     ],
 )
-def test_refuses_bad_coordinates(rows, cols, match):
+def test_refuses_bad_coordinates(rows, cols, match, scene_like):
     o = PixelOracle(scene_like())
     with pytest.raises(OracleError, match=match):
         o.evaluate(rows, cols)
     assert o.n_evaluated == 0 and o.n_requests == 0
 
 
-def test_budget_and_limit():
+def test_budget_and_limit(scene_like):
     o = PixelOracle(scene_like(), budget=5)
     o.evaluate(np.arange(3), np.zeros(3, int))
     assert o.remaining == 2
@@ -60,7 +59,7 @@ def test_budget_and_limit():
     assert o.remaining == 1
 
 
-def test_frozen_refuses_and_recall_needs_evaluated_pixels():
+def test_frozen_refuses_and_recall_needs_evaluated_pixels(scene_like):
     o = PixelOracle(scene_like())
     with o.frozen():
         with pytest.raises(OracleError, match="reconstruct"):
@@ -69,7 +68,7 @@ def test_frozen_refuses_and_recall_needs_evaluated_pixels():
         o.recall(np.array([0]), np.array([0]))
 
 
-def test_mask_is_read_only_and_reference_hidden():
+def test_mask_is_read_only_and_reference_hidden(scene_like):
     o = PixelOracle(scene_like())
     with pytest.raises(ValueError):
         o.mask[0, 0] = True
@@ -84,7 +83,7 @@ def test_nonfinite_reference_refused_with_count():
         PixelOracle(Reference(img))
 
 
-def test_confidence_needs_noisy_oracle():
+def test_confidence_needs_noisy_oracle(scene_like):
     o = PixelOracle(scene_like())
     with pytest.raises(OracleError, match="noisy oracle"):
         o.evaluate(np.array([0]), np.array([0]), confidence=4)

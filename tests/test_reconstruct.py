@@ -4,15 +4,12 @@ import pytest
 from oracle import SamplerError
 from oracle.reconstruct import linear_fill, nearest_fill
 
-
-def _plane(shape):
-    r, c = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
-    return np.stack([0.5 + 0.01 * r + 0.02 * c, 2.0 - 0.03 * r, 0.1 + 0.005 * c], axis=-1)
+PLANE = {"offset": (0.5, 2.0, 0.1), "d_row": (0.01, -0.03, 0.0), "d_col": (0.02, 0.0, 0.005)}
 
 
-def test_linear_reproduces_a_plane_inside_the_hull_and_never_nan():
+def test_linear_reproduces_a_plane_inside_the_hull_and_never_nan(ramp):
     shape = (40, 57)
-    img = _plane(shape)
+    img = ramp(shape, **PLANE)
     rng = np.random.default_rng(0)
     flat = rng.choice(shape[0] * shape[1], 150, replace=False)
     # The four corners make the hull the whole image, so every pixel is interpolated.
@@ -23,9 +20,9 @@ def test_linear_reproduces_a_plane_inside_the_hull_and_never_nan():
     np.testing.assert_allclose(out, img, atol=2e-5)
 
 
-def test_linear_on_a_regular_grid_is_bilinear_exact_for_planes():
+def test_linear_on_a_regular_grid_is_bilinear_exact_for_planes(ramp):
     shape = (33, 41)
-    img = _plane(shape)
+    img = ramp(shape, **PLANE)
     g = np.zeros(shape, bool)
     g[::4, ::4] = True
     g[-1, ::4] = g[::4, -1] = g[-1, -1] = True

@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-from _synth import scene_like
 
 from bench import registry
 from oracle import PixelOracle, SamplerError
@@ -37,7 +36,7 @@ def test_bad_specs_list_valid_choices(spec, match):
         registry.parse_spec(spec)
 
 
-def test_composed_sampler_reconstructs_from_inner_sample_set():
+def test_composed_sampler_reconstructs_from_inner_sample_set(scene_like):
     ref = scene_like((20, 24))
     o = PixelOracle(ref)
     s = registry.make_sampler("random+linear").bind(o, seed=3)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _synth import scene_like
 
 from bench import registry
 from oracle.core import OracleError, PixelOracle
@@ -17,14 +16,19 @@ K = 8
 N_SPP = 4
 
 
-def _stack(shape=(64, 96), sigma=SIGMA, passes=K, seed=3):
-    """Known truth plus independent Gaussian noise of std ``sigma`` per pass and channel."""
-    truth = scene_like(shape, seed=seed)
-    rng = np.random.default_rng(seed)
-    noise = sigma * rng.standard_normal((passes,) + truth.radiance.shape)
-    stack = NoisyStack((truth.radiance[None] + noise).astype(np.float32), N_SPP, truth.radiance,
-                       ids=truth.ids, lines=truth.lines, meta={"scene": "synthetic"})
-    return stack, truth.radiance
+@pytest.fixture(scope="module")
+def noisy_stack(scene_like):
+    """Builds (stack, truth): ``scene_like`` plus independent Gaussian noise of std ``sigma`` per pass and channel."""
+
+    def build(shape=(64, 96), sigma=SIGMA, passes=K, seed=3):
+        truth = scene_like(shape, seed=seed)
+        rng = np.random.default_rng(seed)
+        noise = sigma * rng.standard_normal((passes,) + truth.radiance.shape)
+        stack = NoisyStack((truth.radiance[None] + noise).astype(np.float32), N_SPP, truth.radiance,
+                           ids=truth.ids, lines=truth.lines, meta={"scene": "synthetic"})
+        return stack, truth.radiance
+
+    return build
 
 
 def _run(spec, stack, fraction):
@@ -41,8 +45,8 @@ def _evaluated(oracle):
 
 @pytest.mark.parametrize("name", ["dcm", "stratified"])
 @pytest.mark.parametrize("c", [1, 4, 8])
-def test_fixed_confidence_divides_variance_and_counts_samples(name, c):
-    stack, truth = _stack()
+def test_fixed_confidence_divides_variance_and_counts_samples(name, c, noisy_stack):
+    stack, truth = noisy_stack()
     sampler, oracle = _run(f"{name}[confidence={c}]", stack, 0.3)
     rows, cols, vals = _evaluated(oracle)
     assert rows.size > 1000
@@ -58,8 +62,8 @@ def test_fixed_confidence_divides_variance_and_counts_samples(name, c):
 
 
 @pytest.mark.parametrize("name", ["dcm", "stratified"])
-def test_relocated_pixels_are_less_noisy_than_plain_ones(name):
-    stack, truth = _stack()
+def test_relocated_pixels_are_less_noisy_than_plain_ones(name, noisy_stack):
+    stack, truth = noisy_stack()
     _, o1 = _run(name, stack, 0.2)
     _, o8 = _run(f"{name}[confidence=8]", stack, 0.2)
     v1 = (_evaluated(o1)[2] - truth[_evaluated(o1)[:2]]).var()
@@ -68,8 +72,8 @@ def test_relocated_pixels_are_less_noisy_than_plain_ones(name):
 
 
 @pytest.mark.parametrize("name", ["dcm", "stratified"])
-def test_auto_confidence_follows_the_stopping_rule(name):
-    stack, truth = _stack(shape=(72, 108))
+def test_auto_confidence_follows_the_stopping_rule(name, noisy_stack):
+    stack, truth = noisy_stack(shape=(72, 108))
     sampler, oracle = _run(f"{name}[confidence=auto]", stack, 0.5)
     rows, cols, vals = _evaluated(oracle)
     paid = oracle.samples_at(rows, cols) // N_SPP
@@ -91,8 +95,8 @@ def test_auto_confidence_follows_the_stopping_rule(name):
 
 
 @pytest.mark.parametrize("name", ["dcm", "stratified"])
-def test_confidence_beyond_the_stack_is_a_clear_error(name):
-    stack, _ = _stack(passes=4)
+def test_confidence_beyond_the_stack_is_a_clear_error(name, noisy_stack):
+    stack, _ = noisy_stack(passes=4)
     oracle = NoisyStackOracle(stack)
     sampler = registry.make_sampler(f"{name}[confidence=5]").bind(oracle, seed=0)
     with pytest.raises(OracleError, match=r"between 1 and the stack's K=4 passes, got 5"):
@@ -101,7 +105,7 @@ def test_confidence_beyond_the_stack_is_a_clear_error(name):
 
 
 @pytest.mark.parametrize("name", ["dcm", "stratified"])
-def test_relocation_needs_a_noisy_oracle(name):
+def test_relocation_needs_a_noisy_oracle(name, scene_like):
     ref = scene_like((24, 36))
     fixed = registry.make_sampler(f"{name}[confidence=2]").bind(PixelOracle(ref), seed=0)
     with pytest.raises(OracleError, match="needs a noisy oracle"):
@@ -113,14 +117,14 @@ def test_relocation_needs_a_noisy_oracle(name):
 
 @pytest.mark.parametrize("name", ["dcm", "stratified"])
 @pytest.mark.parametrize("bad", [0, -1, 1.5, "high", True])
-def test_bad_confidence_values_are_rejected_at_bind(name, bad):
-    stack, _ = _stack(shape=(16, 24), passes=2)
+def test_bad_confidence_values_are_rejected_at_bind(name, bad, noisy_stack):
+    stack, _ = noisy_stack(shape=(16, 24), passes=2)
     sampler = registry.make_sampler(registry.Spec(name, (("confidence", bad),)))
     with pytest.raises(ValueError, match="confidence"):
         sampler.bind(NoisyStackOracle(stack), seed=0)
 
 
-def test_relocation_keeps_the_pixel_schedule_of_a_converged_run():
+def test_relocation_keeps_the_pixel_schedule_of_a_converged_run(scene_like):
     # On a noise-free stack relocation changes only the cost: the same pixels in the same order.
     ref = scene_like((48, 72))
     stack = NoisyStack(np.repeat(ref.radiance[None], 4, axis=0), N_SPP, ref.radiance, ids=ref.ids, lines=ref.lines)

@@ -6,14 +6,13 @@ import csv
 import json
 
 import pytest
-from _synth import scene_like
 
 from bench import registry, timing
 from bench.cli import main
 from oracle.core import PixelOracle
 
 
-def test_run_to_stage_stops_exactly_at_the_mark():
+def test_run_to_stage_stops_exactly_at_the_mark(scene_like):
     ref = scene_like((48, 72))
     full = registry.make_sampler("dcm").bind(PixelOracle(ref), seed=2)
     full.run_to(full.oracle.n_pixels)
@@ -32,7 +31,7 @@ def test_run_to_stage_stops_exactly_at_the_mark():
     assert timing.run_to_stage(dcm, "end_4x4_blocks") and oracle.n_evaluated == want
 
 
-def test_run_to_stage_reports_a_mark_never_reached():
+def test_run_to_stage_reports_a_mark_never_reached(scene_like):
     ref = scene_like((24, 36))
     smp = registry.make_sampler("stratified").bind(PixelOracle(ref), seed=0)
     assert not timing.run_to_stage(smp, "end_4x4_blocks")
