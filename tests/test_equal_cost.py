@@ -128,8 +128,8 @@ def test_a_sampler_that_cannot_spend_more_stops_at_full_coverage(tmp_path, noisy
 
 @pytest.mark.parametrize("samplers, match", [
     (["dcm[confidence=9]"], r"confidence=9 is beyond the stack's K=8 passes"),
-    (["stratified[confidence=0]"], r"confidence=0 is beyond the stack's K=8"),
-    (["dcm[confidence=high]"], r"confidence must be an integer or 'auto'"),
+    (["stratified[confidence=0]"], r"stratified: parameter confidence must be an integer >= 1 or 'auto', got 0"),
+    (["dcm[confidence=high]"], r"dcm: parameter confidence must be an integer >= 1 or 'auto', got 'high'"),
     (["allpixel[c=2]"], r"always included"),
     (["nosuch"], r"unknown sampler"),
 ])

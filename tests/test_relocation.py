@@ -117,11 +117,9 @@ def test_relocation_needs_a_noisy_oracle(name, scene_like):
 
 @pytest.mark.parametrize("name", ["dcm", "stratified"])
 @pytest.mark.parametrize("bad", [0, -1, 1.5, "high", True])
-def test_bad_confidence_values_are_rejected_at_bind(name, bad, noisy_stack):
-    stack, _ = noisy_stack(shape=(16, 24), passes=2)
-    sampler = registry.make_sampler(registry.Spec(name, (("confidence", bad),)))
-    with pytest.raises(ValueError, match="confidence"):
-        sampler.bind(NoisyStackOracle(stack), seed=0)
+def test_bad_confidence_values_are_rejected_when_the_sampler_is_built(name, bad):
+    with pytest.raises(SamplerError, match=rf"{name}: parameter confidence must be an integer >= 1 or 'auto'"):
+        registry.make_sampler(registry.Spec(name, (("confidence", bad),)))
 
 
 def test_relocation_keeps_the_pixel_schedule_of_a_converged_run(scene_like):
