@@ -3,14 +3,16 @@
 A config file holds one or more matrices::
 
     [matrix.default]
-    scenes = ["office"]                 # built-in names, .xml or .exr paths
+    scenes = ["office", "photos/", "renders/*.xml"]   # names, files, directories, globs
     samplers = ["dcm", "stratified+fsr", "dcm[tc=0.1]"]
     checkpoints = [1, 2, 6, 10]         # percent of work pixels, in (0, 100]
     seeds = 1                           # N repetitions (seeds 0..N-1) or a list of seeds
     quality = "default"                 # ci | default | paper
     jobs = 1                            # optional: worker processes
 
-Relative scene paths are resolved against the config file's folder. The
+Scene entries are resolved by :func:`bench.suites.resolve_scenes` (built-in
+names, ``.xml``/``.exr`` files, directories, globs), relative to the config
+file's folder, and labelled from their relative paths. The
 embedded default (``bench/default.toml``) is what ``dcm-bench run`` runs with
 no arguments.
 """
@@ -62,6 +64,9 @@ class Matrix:
     quality: str = "default"
     jobs: int = 1
     source: str = DEFAULT_CONFIG
+    #: Per scene: its label (from the relative path) and the ``scenes`` entry that named it.
+    scene_labels: tuple = ()
+    scene_entries: tuple = ()
 
     def replace(self, **overrides):
         """A copy with the given fields replaced, validated; ``None`` values are ignored."""
@@ -70,6 +75,8 @@ class Matrix:
         if unknown:
             raise ConfigError(f"unknown matrix field(s) {', '.join(unknown)}; valid fields: {', '.join(MATRIX_KEYS)}")
         fields = dataclasses.asdict(self)
+        if "scenes" in given:  # new entries (``--scene``) are resolved from the current directory
+            fields.update(scene_labels=(), scene_entries=(), base=None)
         fields.update(given)
         return _validated(fields)
 
@@ -149,15 +156,26 @@ def _validated(fields):
     jobs = fields.get("jobs", 1)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"jobs: expected a positive integer, got {jobs!r}")
+    scenes = _str_list("scenes", fields["scenes"])
+    labels, entries = tuple(fields.get("scene_labels") or ()), tuple(fields.get("scene_entries") or ())
+    if len(labels) != len(scenes) or len(entries) != len(scenes):
+        from .suites import resolve_scenes
+
+        resolved = resolve_scenes(scenes, base=fields.get("base"))
+        scenes = tuple(r.scene for r in resolved)
+        labels = tuple(r.label for r in resolved)
+        entries = tuple(r.entry for r in resolved)
     return Matrix(
         name=str(fields["name"]),
-        scenes=_str_list("scenes", fields["scenes"]),
+        scenes=scenes,
         samplers=_str_list("samplers", fields["samplers"]),
         checkpoints=parse_checkpoints(fields["checkpoints"]),
         seeds=parse_seeds(fields["seeds"]),
         quality=quality,
         jobs=jobs,
         source=str(fields.get("source", DEFAULT_CONFIG)),
+        scene_labels=labels,
+        scene_entries=entries,
     )
 
 
@@ -226,18 +244,11 @@ def get_matrix(name=None, *, path=None):
         where = DEFAULT_CONFIG if path is None else str(path)
         raise ConfigError(f"config {where} has no matrix {name!r}; matrices: {', '.join(matrices)}")
     table = dict(matrices[name])
-    if path is not None:
-        base = Path(path).resolve().parent
-        table["scenes"] = [_relative_scene(s, base) for s in _str_list(f"matrix.{name}.scenes", table["scenes"])]
+    table["scenes"] = _str_list(f"matrix.{name}.scenes", table["scenes"])
     table.setdefault("seeds", 1)
-    table.update(name=name, source=DEFAULT_CONFIG if path is None else str(path))
+    table.update(name=name, source=DEFAULT_CONFIG if path is None else str(path),
+                 base=None if path is None else Path(path).resolve().parent)
     return _validated(table)
-
-
-def _relative_scene(scene, base):
-    if scene.lower().endswith((".xml", ".exr")) and not Path(scene).is_absolute():
-        return str(base / scene)
-    return scene
 
 
 def positive_int(text, flag):

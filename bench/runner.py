@@ -67,13 +67,15 @@ class SceneSource:
 
     ``kind`` is ``"builtin"`` (a name of ``oracle.rendering.scenes.SCENES``), ``"xml"``
     (a Mitsuba scene file), ``"exr"`` (a reference EXR) or ``"object"`` (a
-    :class:`~oracle.core.Reference` given in-process).
+    :class:`~oracle.core.Reference` given in-process). ``entry`` is what
+    named it (a suite's ``scenes`` entry: a name, file, directory or glob).
     """
 
     label: str
     kind: str
     value: object
     quality: str = "default"
+    entry: str = ""
 
 
 def rerenderable_scene(scene, *, quality="default"):
@@ -529,6 +531,8 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
         "matrix": matrix_name,
         "config": None if config is None else str(config),
         "scenes": labels,
+        "scene_sources": {s.label: {"kind": s.kind, "source": None if s.kind == "object" else str(s.value),
+                                    "entry": s.entry or None} for s in sources},
         "samplers": specs,
         "checkpoints": list(checkpoints),
         "seeds": list(seeds),

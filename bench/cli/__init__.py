@@ -16,7 +16,8 @@ import traceback
 from oracle.errors import DcmBenchError
 
 # In the order ``dcm-bench --help`` lists them.
-COMMANDS = ("scenes", "render", "inspect", "samplers", "run", "plot", "report", "check", "equal-cost", "timing")
+COMMANDS = ("scenes", "render", "inspect", "samplers", "run", "plot", "report", "leaderboard", "check", "equal-cost",
+            "timing")
 
 
 def invoked_command():

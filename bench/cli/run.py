@@ -58,13 +58,13 @@ def build_matrix(args):
 
 
 def run_command(args):
-    from ..runner import parse_specs, run_matrix, scene_source
+    from ..runner import parse_specs, run_matrix
+    from ..suites import matrix_sources
 
     matrix = build_matrix(args)
     # Validate names before anything renders.
     parse_specs(matrix.samplers)
-    for scene in matrix.scenes:
-        scene_source(scene, quality=matrix.quality)
+    sources = matrix_sources(matrix)
     out = Path(args.output) if args.output else DEFAULT_OUTPUT
     # A plain kill ends the run like Ctrl-C: finished rows are on disk already, the manifest says "interrupted".
     try:
@@ -72,7 +72,7 @@ def run_command(args):
     except ValueError:  # not the main thread: leave signals alone
         previous = None
     try:
-        summary = _run(out, matrix, args, run_matrix)
+        summary = _run(out, matrix, sources, args, run_matrix)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
@@ -97,10 +97,10 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
-def _run(out, matrix, args, run_matrix):
+def _run(out, matrix, sources, args, run_matrix):
     return run_matrix(
         out,
-        scenes=matrix.scenes,
+        scenes=sources,
         samplers=matrix.samplers,
         checkpoints=matrix.checkpoints,
         seeds=matrix.seeds,
