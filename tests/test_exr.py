@@ -241,10 +241,10 @@ def test_two_rgb_layers_are_ambiguous(tmp_path):
         read_reference(write_raw(tmp_path / "two.exr", chans))
 
 
-def test_luminance_chroma_is_refused(tmp_path):
+def test_luminance_chroma_with_one_chroma_channel_is_refused(tmp_path):
     y = np.ones((H, W), np.float32)
-    path = write_raw(tmp_path / "yc.exr", {"Y": y, "RY": y * 0, "BY": y * 0})
-    with pytest.raises(ExrError, match=r"yc\.exr: luminance/chroma image"):
+    path = write_raw(tmp_path / "yc.exr", {"Y": y, "RY": y * 0})
+    with pytest.raises(ExrError, match=r"yc\.exr: luminance/chroma image with only one of RY, BY"):
         read_reference(path)
 
 

@@ -67,6 +67,9 @@ __all__ = [
 FORMAT = "dcm-bench-reference 1"
 META_PREFIX = "dcm."
 
+# What _choose_rgb returns for a luminance/chroma file: its channels, not R, G, B.
+_YCA = {"Y": "Y", "RY": "RY", "BY": "BY"}
+
 _LAYER_NAMES = {
     "ids": ("id",),
     "lines": ("line",),
@@ -170,12 +173,10 @@ def _choose_rgb(part, path):
     if {"R", "G", "B"} <= names:
         return {c: c for c in "RGB"}
     if "Y" in names:
+        if {"RY", "BY"} <= names:
+            return dict(_YCA)  # luminance/chroma: converted to RGB by oracle.io.yca
         if names & {"RY", "BY"}:
-            raise ExrError(
-                f"{path}: luminance/chroma image (Y with RY/BY chroma channels); the EXR "
-                "libraries used here do not convert it to RGB (OpenEXR's Python API and "
-                "OpenImageIO drop subsampled chroma). Convert it to R, G, B channels first"
-            )
+            raise ExrError(f"{path}: luminance/chroma image with only one of RY, BY; RGB needs both")
         return {c: "Y" for c in "RGB"}  # a luminance-only image is read as grey
     layers = sorted({n.rsplit(".", 1)[0] for n in names if "." in n
                      and all(f"{n.rsplit('.', 1)[0]}.{c}" in names for c in "RGB")})
@@ -262,7 +263,10 @@ def _load(path):
     wanted = set(rgb_names.values())
     for names in _LAYER_NAMES.values():
         wanted.update(names)
+    yca = rgb_names == _YCA
     for ch in part.channels:
+        if yca and ch.name in ("RY", "BY") and (ch.x_sampling, ch.y_sampling) == (2, 2):
+            continue  # OpenEXR's luminance/chroma layout: chroma at every second pixel and row
         if ch.name in wanted and (ch.x_sampling, ch.y_sampling) != (1, 1):
             raise ExrError(
                 f"{path}: channel sizes disagree: {ch.name!r} is subsampled {ch.x_sampling}x{ch.y_sampling} "
@@ -271,10 +275,14 @@ def _load(path):
             )
     arrays = _decode(path, part.index)
     shape = (part.height, part.width)
+    x0, y0 = part.data_window[0], part.data_window[1]
+    chroma_shape = (len(range(y0 % 2, part.height, 2)), len(range(x0 % 2, part.width, 2)))
     for name in sorted(wanted & set(arrays)):
-        if arrays[name].shape != shape:
+        expected = chroma_shape if yca and name in ("RY", "BY") and arrays[name].shape != shape else shape
+        if arrays[name].shape != expected:
             raise ExrError(
                 f"{path}: channel sizes disagree: {name!r} is {arrays[name].shape} but the image is {shape}"
+                + (f" (chroma subsampled 2x2: {chroma_shape})" if expected != shape else "")
             )
     missing = [n for n in set(rgb_names.values()) if n not in arrays]
     if missing:
@@ -300,9 +308,23 @@ def _nonfinite_message(rad, path):
             f"{rad.shape[0] * rad.shape[1]} pixels); samplers cannot use it")
 
 
+def _radiance(loaded):
+    a = loaded.arrays
+    if loaded.rgb_names == _YCA:
+        from .yca import yca_to_rgb
+
+        chroma = loaded.part.attributes.get("chromaticities")
+        x0, y0 = loaded.part.data_window[0], loaded.part.data_window[1]
+        try:
+            return yca_to_rgb(a["Y"], a["RY"], a["BY"], chromaticities=chroma, origin=(y0, x0))
+        except ValueError as exc:
+            raise ExrError(f"{loaded.path}: luminance/chroma image: {exc}") from None
+    return np.stack([a[loaded.rgb_names[c]] for c in "RGB"], axis=-1).astype(np.float32, copy=False)
+
+
 def _reference_from(loaded, allow_nonfinite):
     a, path = loaded.arrays, loaded.path
-    rad = np.stack([a[loaded.rgb_names[c]] for c in "RGB"], axis=-1).astype(np.float32, copy=False)
+    rad = _radiance(loaded)
     if not allow_nonfinite and not np.isfinite(rad).all():
         raise ExrError(_nonfinite_message(rad, path))
 
@@ -362,13 +384,14 @@ def read_reference(path, *, allow_nonfinite=False):
     ------
     ExrError
         With the file and the problem: not found, not an EXR file, truncated,
-        damaged, no RGB channels, luminance/chroma, channel sizes that
+        damaged, no RGB channels, channel sizes that
         disagree, or NaN/Inf radiance (with counts).
 
     Notes
     -----
-    RGB is taken from ``R``, ``G``, ``B``; else from a luminance-only ``Y``
-    (grey); else from the default view of a multi-view file or the only
+    RGB is taken from ``R``, ``G``, ``B``; else from luminance/chroma ``Y``,
+    ``RY``, ``BY`` (converted as OpenEXR does, :mod:`oracle.io.yca`); else
+    from a luminance-only ``Y`` (grey); else from the default view of a multi-view file or the only
     ``layer.R/G/B`` triple. Other layers use the names in the module
     docstring. For a multi-part file the first part with RGB is used.
     """
@@ -411,7 +434,7 @@ def _describe(loaded):
         if ch.name in loaded.arrays:
             entry.update(_channel_stats(loaded.arrays[ch.name]))
         info["channels"].append(entry)
-    rad = np.stack([loaded.arrays[loaded.rgb_names[c]] for c in "RGB"], axis=-1)
+    rad = _radiance(loaded)
     bad = ~np.isfinite(rad)
     info["radiance_nonfinite"] = {
         "nan": int(np.isnan(rad).sum()),
