@@ -16,6 +16,17 @@ A thresholds file (TOML) holds bounds and orderings::
     samplers = ["dcm", "painter", "stratified"]
     direction = "ascending"        # optional; "descending" for psnr-like metrics
 
+    [[leaderboard]]                # dcm wins at least 3 of the 4 scenes in flip at 6%
+    sampler = "dcm"
+    metric = "flip"
+    checkpoint = 6
+    scenes = 4                     # optional: the run must rank exactly this many scenes
+    min_wins = 3                   # and/or max_wins, max_mean_rank, max_geomean_ratio
+
+A leaderboard statement is checked on :func:`bench.leaderboard.leaderboard`
+of the run (wins shared on ties, mean rank, geometric mean of the error
+ratio to each scene's best).
+
 Values are compared with the mean over the run's ``ok`` rows. A threshold or
 order naming anything the run never measured is an error, not a pass.
 
@@ -56,6 +67,14 @@ __all__ = [
 CHECKABLE = METRIC_COLUMNS
 _THRESHOLD_KEYS = {"scene", "sampler", "checkpoint", "metric", "max", "min"}
 _ORDER_KEYS = {"scene", "checkpoint", "metric", "samplers", "direction"}
+# Leaderboard bounds: key -> (Standing field, comparison, wording).
+_LEADERBOARD_BOUNDS = {
+    "min_wins": ("wins", ">=", "wins"),
+    "max_wins": ("wins", "<=", "wins"),
+    "max_mean_rank": ("mean_rank", "<=", "mean rank"),
+    "max_geomean_ratio": ("geomean_ratio_to_best", "<=", "geomean ratio to best"),
+}
+_LEADERBOARD_KEYS = {"sampler", "metric", "checkpoint", "scenes", *_LEADERBOARD_BOUNDS}
 
 
 @dataclasses.dataclass
@@ -66,6 +85,7 @@ class Thresholds:
     orders: list
     path: Path | None = None
     header: str = ""
+    leaderboards: list = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -118,9 +138,9 @@ def load_thresholds(path):
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"threshold", "order"})
+    unknown = sorted(set(data) - {"threshold", "order", "leaderboard"})
     if unknown:
-        _fail(path, f"unknown table(s) {', '.join(unknown)}; expected [[threshold]] and [[order]]")
+        _fail(path, f"unknown table(s) {', '.join(unknown)}; expected [[threshold]], [[order]] and [[leaderboard]]")
     thresholds, orders = [], []
     for i, t in enumerate(data.get("threshold", [])):
         where = f"{path}: threshold {i + 1}"
@@ -154,9 +174,31 @@ def load_thresholds(path):
             _fail(where, f"direction must be 'ascending' or 'descending', got {direction!r}")
         orders.append({"scene": str(o["scene"]), "checkpoint": _number(where, "checkpoint", o["checkpoint"]),
                        "metric": _metric(where, o["metric"]), "samplers": list(samplers), "direction": direction})
-    if not thresholds and not orders:
-        _fail(path, "no [[threshold]] or [[order]] entries")
-    return Thresholds(thresholds, orders, path, _leading_comments(text))
+    leaderboards = [_leaderboard_entry(f"{path}: leaderboard {i + 1}", e)
+                    for i, e in enumerate(data.get("leaderboard", []))]
+    if not thresholds and not orders and not leaderboards:
+        _fail(path, "no [[threshold]], [[order]] or [[leaderboard]] entries")
+    return Thresholds(thresholds, orders, path, _leading_comments(text), leaderboards)
+
+
+def _leaderboard_entry(where, e):
+    bad = sorted(set(e) - _LEADERBOARD_KEYS)
+    if bad:
+        _fail(where, f"unknown key(s) {', '.join(bad)}; valid keys: {', '.join(sorted(_LEADERBOARD_KEYS))}")
+    missing = [k for k in ("sampler", "metric", "checkpoint") if k not in e]
+    if missing:
+        _fail(where, f"missing {', '.join(missing)}")
+    bounds = {k: _number(where, k, e[k]) for k in _LEADERBOARD_BOUNDS if k in e}
+    if not bounds:
+        _fail(where, f"needs at least one of {', '.join(_LEADERBOARD_BOUNDS)}")
+    entry = {"sampler": str(e["sampler"]), "metric": _metric(where, e["metric"]),
+             "checkpoint": _number(where, "checkpoint", e["checkpoint"]), **bounds}
+    if "scenes" in e:
+        n = e["scenes"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            _fail(where, f"scenes must be a positive integer, got {n!r}")
+        entry["scenes"] = n
+    return entry
 
 
 def _leading_comments(text):
@@ -292,7 +334,44 @@ def check_run(run_dir, thresholds):
         measured = ", ".join(f"{v:.4g}" for v in vals)
         results.append(CheckResult("order", o["scene"], chain, o["checkpoint"], o["metric"], sign, measured,
                                    not bad, "; ".join(bad)))
+    for i, e in enumerate(th.leaderboards):
+        results.extend(_check_leaderboard(run_dir, e, f"leaderboard {i + 1}"))
     return results
+
+
+def _check_leaderboard(run_dir, e, where):
+    from .leaderboard import leaderboard, read_floors
+
+    rows = read_results(run_dir, missing_ok=True)
+    cps = sorted({r["checkpoint_pct"] for r in rows if r["status"] == "ok"})
+    if e["checkpoint"] not in cps:
+        raise ConfigError(f"{where} names checkpoint {e['checkpoint']:g}%, which the run never measured "
+                          f"(checkpoints measured: {', '.join(f'{c:g}' for c in cps)})")
+    try:
+        board = leaderboard(rows, floors=read_floors(run_dir), metrics=[e["metric"]], checkpoints=[e["checkpoint"]])
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    by_sampler = {t.sampler: t for t in board}
+    t = by_sampler.get(e["sampler"]) or by_sampler.get(_canonical(e["sampler"]))
+    if t is None:
+        raise ConfigError(f"{where} names sampler {e['sampler']!r}, which the run never ranked on "
+                          f"{e['metric']} at {e['checkpoint']:g}% (ranked: {', '.join(by_sampler)})")
+    n_scenes = max(s.scenes for s in board)
+    label = f"leaderboard ({t.scenes} of {n_scenes} scenes)"
+    out = []
+    if "scenes" in e:
+        ok = n_scenes == e["scenes"]
+        out.append(CheckResult("leaderboard", label, t.sampler, e["checkpoint"], e["metric"], f"scenes = {e['scenes']}",
+                               f"{n_scenes} scenes", ok, "" if ok else "the run ranks another number of scenes"))
+    for key, (field, op, words) in _LEADERBOARD_BOUNDS.items():
+        if key not in e:
+            continue
+        v, bound = getattr(t, field), e[key]
+        ok = v >= bound if op == ">=" else v <= bound
+        shown = f"{v:g} of {n_scenes}" if field == "wins" else f"{v:.4g}"
+        out.append(CheckResult("leaderboard", label, t.sampler, e["checkpoint"], e["metric"], f"{words} {op} {bound:g}",
+                               shown, ok, "" if ok else f"{t.sampler} {words} {shown}, needs {op} {bound:g}"))
+    return out
 
 
 def format_results(results, *, failures_only=True):
@@ -377,6 +456,14 @@ def _write_toml(path, th, header):
         if o["direction"] != "ascending":
             out.append(f"direction = {_toml_str(o['direction'])}")
         out.append("")
+    for e in th.leaderboards:
+        out.append("[[leaderboard]]")
+        out += [f"sampler = {_toml_str(e['sampler'])}", f"metric = {_toml_str(e['metric'])}",
+                f"checkpoint = {_toml_num(e['checkpoint'])}"]
+        for key in ("scenes", *_LEADERBOARD_BOUNDS):
+            if key in e:
+                out.append(f"{key} = {_toml_num(e[key])}")
+        out.append("")
     Path(path).write_text("\n".join(out), encoding="utf-8")
 
 
@@ -429,9 +516,11 @@ def update_thresholds(run_dir, path, *, margin=0.1, metrics=("rel_l1", "rel_l2")
                 t[kind] = new
                 was = "new" if old is None else f"{old:.4g} ->"
                 changes.append(f"{label}: {kind} {was} {new:.4g} (measured {v:.4g})")
-    for r in check_run(run_dir, Thresholds([], th.orders, path)) if th.orders else []:
+    kept = Thresholds([], th.orders, path, "", th.leaderboards)
+    for r in check_run(run_dir, kept) if th.orders or th.leaderboards else []:
         if not r.passed:
-            changes.append(f"order kept but does not hold in this run: {r.scene} {r.checkpoint:g}% {r.metric} "
+            what = "order" if r.kind == "order" else "leaderboard statement"
+            changes.append(f"{what} kept but does not hold in this run: {r.scene} {r.checkpoint:g}% {r.metric} "
                            f"{r.sampler}: {r.detail}")
     header = [line for line in th.header.splitlines() if not line.startswith("# updated:")]
     today = datetime.datetime.now(datetime.timezone.utc).date().isoformat()

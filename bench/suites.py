@@ -48,12 +48,29 @@ def _is_scene_file(path):
     return path.is_file() and path.suffix.lower() in SCENE_SUFFIXES
 
 
+def _missing_folder(full):
+    """The first folder of ``full`` (up to any glob character) that does not exist, or None."""
+    parts = Path(full).parts
+    at = Path(parts[0])
+    for part in parts[1:]:
+        if _GLOB_CHARS & set(part):
+            return None
+        at = at / part
+        if not at.exists():
+            return at if not at.suffix.lower() in SCENE_SUFFIXES else None
+    return None
+
+
 def _expand(entry, base, builtins):
     """The (scene, is_file) items of one entry, in a stable order."""
     if entry in builtins:
         return [(entry, False)]
     path = Path(entry).expanduser()
     full = path if path.is_absolute() else base / path
+    missing = _missing_folder(full) if ("/" in entry or os.sep in entry) else None
+    if missing is not None:
+        raise ConfigError(f"scenes: {entry!r} needs folder {os.path.normpath(missing)}, which does not exist "
+                          f"(paths are relative to {base})")
     if _GLOB_CHARS & set(entry):
         found = sorted(Path(p) for p in glob.glob(str(full), recursive=True))
         files = [p for p in found if _is_scene_file(p)]
