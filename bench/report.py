@@ -26,7 +26,7 @@ from .layout import RunLayout
 from .metrics import HIGHER_IS_BETTER, METRIC_COLUMNS, metric_label
 from .results import ok_rows, read_results
 
-__all__ = ["write_report", "png_data_url", "metric_table"]
+__all__ = ["write_report", "png_data_url", "metric_table", "leaderboard_html"]
 
 # Error curves in the report: every metric against the pixel percentage, the paper's two relative norms
 # against samples and seconds too (``dcm-bench plot --x`` draws any metric on any axis); errors on a log
@@ -266,6 +266,59 @@ def _viewer_html(data):
 </div>"""
 
 
+def leaderboard_html(run_dir, rows):
+    """The report's leaderboard section (:mod:`bench.leaderboard`): one table per checkpoint, a select between them.
+
+    Returns
+    -------
+    html : str
+        Empty for a run of one scene.
+    """
+    from .leaderboard import leaderboard, read_floors
+
+    scenes = plots.scene_names(rows)
+    if len(scenes) < 2:
+        return ""
+    board = leaderboard(rows, floors=read_floors(run_dir))
+    metrics = list(dict.fromkeys(t.metric for t in board))
+    cps = sorted({t.checkpoint_pct for t in board})
+    shown = plots.pick_checkpoint(cps)
+    samplers = plots.sampler_order(rows)
+    cell = {(t.metric, t.checkpoint_pct, t.sampler): t for t in board}
+    head1 = "".join(f'<th colspan="3">{html.escape(metric_label(m))}</th>' for m in metrics)
+    head2 = "<th>wins</th><th>mean rank</th><th>ratio to best</th>" * len(metrics)
+    blocks = []
+    for cp in cps:
+        best = {}
+        for m in metrics:
+            here = [cell[m, cp, s] for s in samplers if (m, cp, s) in cell]
+            best[m] = max((t.wins for t in here), default=None)
+        lines = []
+        for s in samplers:
+            cells = []
+            for m in metrics:
+                t = cell.get((m, cp, s))
+                if t is None:
+                    cells.append("<td></td><td></td><td></td>")
+                    continue
+                cls = " class=best" if t.wins == best[m] else ""
+                cells.append(f"<td{cls}>{t.wins:g}</td><td>{t.mean_rank:.2f}</td><td>{_fmt(t.geomean_ratio_to_best)}</td>")
+            lines.append(f'<tr><td class="name">{html.escape(s)}</td>{"".join(cells)}</tr>')
+        hidden = "" if cp == shown else " hidden"
+        blocks.append(f'<div class="lb" data-cp="{cp:g}"{hidden}><table class="metrics leaderboard"><thead>'
+                      f'<tr><th rowspan="2">sampler</th>{head1}</tr><tr>{head2}</tr></thead><tbody>'
+                      f'{"".join(lines)}</tbody></table></div>')
+    options = "".join(f'<option value="{cp:g}"{" selected" if cp == shown else ""}>{cp:g}%</option>' for cp in cps)
+    return (f'<section class="leaderboard" id="leaderboard"><h2>Leaderboard over {len(scenes)} scenes</h2>'
+            '<p class="meta">Per metric at one checkpoint: scenes won (lowest mean error over seeds; ties shared), '
+            "mean rank, and the geometric mean over scenes of the error divided by the scene's best. Samplers "
+            "whose seed ranges overlap, or whose means differ by less than the reference's noise floor, tie. "
+            "PSNR is compared as mean squared error and SSIM as 1 - SSIM. Most wins in bold. "
+            "<code>dcm-bench leaderboard RUN_DIR</code> prints the same.</p>"
+            f'<label>checkpoint <select class="lb-cp" data-target="leaderboard">{options}</select></label>'
+            f'{"".join(blocks)}</section>')
+
+
 def _manifest_html(lay):
     if not lay.manifest.is_file():
         return ""
@@ -357,7 +410,10 @@ def write_report(run_dir, *, output=None, seed=None, metrics=None, checkpoints=N
             parts.append(f'<h3>Failed runs</h3><ul class="failed">{items}</ul>')
         parts.append("</section>")
         sections.append("\n".join(parts))
+    board = leaderboard_html(run_dir, rows)
     nav = "".join(f'<a href="#scene-{i}">{html.escape(s)}</a>' for i, s in enumerate(scenes))
+    if board:
+        nav = '<a href="#leaderboard">leaderboard</a>' + nav
     payload = json.dumps({"scenes": data}, allow_nan=False).replace("</", "<\\/")
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     page = f"""<!doctype html>
@@ -374,6 +430,7 @@ the reference's own noise floor; large markers: sampler stages (DCM's end of reg
 of 4x4 blocks).</p>
 {_manifest_html(lay)}
 <nav>{nav}</nav>
+{board}
 {"".join(sections)}
 <script type="application/json" id="report-data">{payload}</script>
 <script>{_template("report.js")}</script>

@@ -119,6 +119,23 @@ def test_report_is_self_contained(run):
     assert page.count('class="viewer"') == 2
 
 
+def test_leaderboard_is_the_first_section(run):
+    page = run.report.read_text()
+    assert page.index('<section class="leaderboard" id="leaderboard">') < page.index('id="scene-0"')
+    assert "Leaderboard over 2 scenes" in page
+    # dcm is built to be the best on both scenes: it wins both at 6% (the block shown first).
+    block = re.search(r'<div class="lb" data-cp="6">(.*?)</div>', page, re.S).group(1)
+    assert '<tr><td class="name">dcm</td><td class=best>2</td><td>1.00</td><td>1</td>' in block
+    assert re.search(r'<div class="lb" data-cp="10" hidden>', page)
+
+
+def test_one_scene_has_no_leaderboard(tmp_path):
+    lay = make_fake_run(tmp_path / "one", scenes=("tiny",), samplers=("dcm", "random"), seeds=1,
+                        checkpoints=(6, 10))
+    page = write_report(lay.root, metrics=["rel_l1"]).read_text()
+    assert 'id="leaderboard"' not in page and 'id="scene-0"' in page
+
+
 def test_report_without_artifacts_still_has_plots_and_tables(tmp_path):
     lay = make_fake_run(tmp_path / "r", samplers=("random",), seeds=1, checkpoints=(5, 50))
     shutil.rmtree(lay.root / "artifacts")
@@ -387,6 +404,17 @@ def test_page_in_headless_chromium(run, browser):
     dt.call("Input.dispatchMouseEvent", type="mouseReleased", x=box[0] + 60, y=box[1] + 40, button="left",
             clickCount=1)
     dt.wait_for(f"({CANVAS_SUM}) !== {zoomed}")
+    assert dt.errors() == []
+
+
+def test_leaderboard_checkpoint_select_in_chromium(run, browser):
+    dt = browser
+    _open(dt, run.report)
+    visible = "[...document.querySelectorAll('#leaderboard .lb')].filter((b) => !b.hidden).map((b) => b.dataset.cp)"
+    assert dt.evaluate(visible) == ["6"]
+    dt.evaluate("""(() => { const s = document.querySelector('#leaderboard .lb-cp'); s.value = '10';
+                  s.dispatchEvent(new Event('change')); })()""")
+    assert dt.evaluate(visible) == ["10"]
     assert dt.errors() == []
 
 

@@ -242,6 +242,15 @@
     });
   }
 
+  function leaderboardCheckpoints() {
+    document.querySelectorAll('.lb-cp').forEach((sel) => {
+      sel.addEventListener('change', () => {
+        const box = document.getElementById(sel.dataset.target);
+        box.querySelectorAll('.lb').forEach((b) => { b.hidden = b.dataset.cp !== sel.value; });
+      });
+    });
+  }
+
   const viewers = DATA.scenes.map((scene) => new Viewer(document.getElementById(scene.viewer_id), scene));
   active = viewers[0] || null;
   document.addEventListener('keydown', (ev) => {
@@ -250,5 +259,6 @@
   });
   window.addEventListener('hashchange', () => fromHash(viewers));
   plotAxes();
+  leaderboardCheckpoints();
   window.dcmReportReady = fromHash(viewers).then(() => { document.body.dataset.ready = '1'; });
 })();
