@@ -362,7 +362,7 @@ def format_leaderboard(standings, *, fmt="text"):
         n = max(t.scenes for t in block)
         title = f"{metric} ({metric_label(metric)}) at {cp:g}%: {n} scene{'s' if n != 1 else ''}"
         table = [("sampler", "scenes", "wins", "mean rank", "geomean ratio to best")]
-        table += [(t.sampler, t.scenes, f"{t.wins:g}", f"{t.mean_rank:.2f}", _num(t.geomean_ratio_to_best, 3))
+        table += [(t.sampler, t.scenes, f"{t.wins:.3g}", f"{t.mean_rank:.2f}", _num(t.geomean_ratio_to_best, 3))
                   for t in block]
         if fmt == "markdown":
             lines += [f"**{title}**", "", *_markdown(table), ""]
