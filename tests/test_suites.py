@@ -2,6 +2,8 @@
 
 import json
 import math
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,10 +41,11 @@ def test_a_label_clashing_with_a_builtin_name_takes_its_folder(tree):
 
 
 @pytest.mark.parametrize("entry, message", [
-    ("nothing/*.exr", "scenes: 'nothing/*.exr' matches no .exr or .xml file (relative to "),
+    ("photos/*.xml", "scenes: 'photos/*.xml' matches no .exr or .xml file (relative to "),
     ("empty", "scenes: directory 'empty' holds no .exr or .xml file"),
     ("gone.exr", "scene file 'gone.exr' does not exist"),
     ("atlantis", "unknown scene 'atlantis'; valid scenes: cornell"),
+    ("nodata/openexr/*.exr", "scenes: 'nodata/openexr/*.exr' needs folder "),
 ])
 def test_a_pattern_matching_nothing_is_a_one_line_error(tree, capsys, entry, message):
     cfg = tree / "suite.toml"
@@ -51,6 +54,20 @@ def test_a_pattern_matching_nothing_is_a_one_line_error(tree, capsys, entry, mes
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert not (tree / "o").exists()
+
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def test_shared_suite_resolves_or_says_the_data_is_absent():
+    path = Path(str(resources.files("bench").joinpath("configs/shared.toml")))
+    if (SHARED / "openexr-images").is_dir():
+        m = config.get_matrix("photographs", path=path)
+        assert m.scene_labels == ("Desk", "MtTamWest", "Tree", "GoldenGate", "Flowers", "Garden", "MtTamNorth",
+                                  "StarField", "Bonita")
+    else:
+        with pytest.raises(ValueError, match=r"needs folder .*shared.*, which does not exist"):
+            config.get_matrix("photographs", path=path)
 
 
 def test_packaged_builtin_suite_holds_the_five_scenes():
