@@ -7,8 +7,7 @@ import math
 import pytest
 
 from bench import cli
-from bench.leaderboard import (CSV_COLUMNS, leaderboard, pixels_to_target, read_floors, run_leaderboard,
-                               scene_table)
+from bench.leaderboard import CSV_COLUMNS, leaderboard, pixels_to_target, read_floors, run_leaderboard, scene_table
 from bench.results import COLUMNS, read_results
 
 # scene -> sampler -> rel_l1 of seeds 0 and 1, at 6%.

@@ -114,7 +114,7 @@ def test_a_suite_runs_and_its_leaderboard_agrees_with_results_csv(tree, capsys):
             means = {s: np.mean(v) for s, v in vals.items()}
             floor = floors[scene][t.metric]
 
-            def beats(a, b):
+            def beats(a, b, vals=vals, means=means, floor=floor):
                 overlap = min(vals[a]) <= max(vals[b]) and min(vals[b]) <= max(vals[a])
                 return means[a] < means[b] and not overlap and abs(means[a] - means[b]) > floor
 

@@ -106,7 +106,7 @@ def main(argv=None):
     which = "brightest" if args.by == "luminance" else "highest-gradient"
     print(f"{args.scene} at {args.checkpoint:g}%: the {which} {args.top:g}% of reference pixels "
           f"({res['bright_pixels']} of the output image) hold {100 * res['reference_share']:.1f}% of sum|F|")
-    head = ("sampler", "rel L1", f"share of the error in the top {args.top:g}%", f"rel L1 without them")
+    head = ("sampler", "rel L1", f"share of the error in the top {args.top:g}%", "rel L1 without them")
     table = [head] + [(s, f"{v['rel_l1']:.4f}", f"{100 * v['bright_share']:.1f}%", f"{v['rel_l1_rest']:.4f}")
                       for s, v in res["samplers"].items()]
     if args.format == "markdown":
