@@ -95,10 +95,33 @@ def _pyrender_scene(pr, desc, work_shape, crease_deg):
     cam = desc.camera
     # pyrender cameras look down -Z with +X right; Mitsuba's look down +Z with +X left.
     pose = np.asarray(cam.to_world, float) @ np.diag([-1.0, 1.0, -1.0, 1.0])
-    camera = pr.PerspectiveCamera(yfov=cam.fov_y_rad(work_shape), aspectRatio=w / h,
-                                  znear=float(cam.near), zfar=float(cam.far))
+    if getattr(cam, "projection", None) is not None:
+        camera = _matrix_camera(pr, cam)
+    else:
+        camera = pr.PerspectiveCamera(yfov=cam.fov_y_rad(work_shape), aspectRatio=w / h,
+                                      znear=float(cam.near), zfar=float(cam.far))
     scene.add(camera, pose=pose)
     return scene, seg, np.asarray(patch_obj, np.uint32)
+
+
+def _matrix_camera(pr, cam):
+    """A pyrender camera with a given projection matrix (a user's sensor fitted to its rays)."""
+    proj = np.asarray(cam.projection, float)
+    near, far = _matrix_near_far(cam)
+
+    class MatrixCamera(pr.Camera):
+        def get_projection_matrix(self, width=None, height=None):
+            return proj
+
+    return MatrixCamera(znear=near, zfar=far)
+
+
+def _matrix_near_far(cam):
+    p = np.asarray(cam.projection, float)
+    if cam.orthographic:
+        # z_ndc = p22 z + p23 maps z = -near to -1 and z = -far to +1.
+        return (p[2, 3] + 1) / p[2, 2], (p[2, 3] - 1) / p[2, 2]
+    return float(cam.near), float(cam.far)
 
 
 def rasterize(desc, work_shape=None, *, crease_deg=30.0):
@@ -133,7 +156,16 @@ def rasterize(desc, work_shape=None, *, crease_deg=30.0):
     patches = (c[..., 0] << 16) | (c[..., 1] << 8) | c[..., 2]
     if patches.max() >= len(patch_obj):
         raise RuntimeError("rasterized segmentation holds colours that are not patch labels")
-    depth = np.where(patches > 0, np.asarray(depth, np.float32), np.float32(np.inf)).astype(np.float32)
+    depth = np.asarray(depth, np.float64)
+    cam = desc.camera
+    if getattr(cam, "orthographic", False) and getattr(cam, "projection", None) is not None:
+        # pyrender linearizes depth as if perspective; undo that, then give 1/z to the line rule
+        # (which wants a quantity affine in screen space on planes: z itself, for orthographic views).
+        n, f = _matrix_near_far(cam)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ndc = (f + n - 2 * n * f / depth) / (f - n)
+            depth = 1.0 / (n + (ndc + 1) / 2 * (f - n))
+    depth = np.where(patches > 0, depth, np.inf).astype(np.float32)
     return patches, patch_obj[patches], depth
 
 
@@ -237,5 +269,14 @@ def line_buffer(desc, work_shape=None, *, crease_deg=30.0):
     """
     if not 0.0 <= float(crease_deg) <= 180.0:
         raise ValueError(f"crease_deg must be in [0, 180] degrees, got {crease_deg!r}")
+    if getattr(desc, "fallback", ()):
+        # Some objects are ray-traced for lines: cast the pixel-centre rays the reference uses.
+        from .agreement import scene_lines
+        from .render import make_sensor, primary_hits, to_mitsuba
+
+        shape = tuple(desc.work_shape if work_shape is None else work_shape)
+        scene, table = to_mitsuba(desc)
+        ids, depth, _ = primary_hits(scene, make_sensor(desc, shape), table, shape)
+        return scene_lines(desc, shape, ids, depth, crease_deg=crease_deg)[0]
     patches, _, depth = rasterize(desc, work_shape, crease_deg=crease_deg)
     return lines_from_buffers(patches, depth)

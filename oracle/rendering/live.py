@@ -269,8 +269,8 @@ def scene_parts(scene, *, quality="default", work_shape=None):
     from . import render
     from .scenes import resolve_quality
 
-    shape = tuple(work_shape) if work_shape is not None else tuple(resolve_quality(quality)["work_shape"])
-    desc = render.resolve_scene(scene, work_shape=shape)
+    resolve_quality(quality)
+    desc = render.resolve_scene(scene, work_shape=work_shape, quality=quality)
     shape = tuple(desc.work_shape)
     render.variant()
     import mitsuba as mi

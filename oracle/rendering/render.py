@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import Reference
+from ..errors import SceneError
 from ..stats import derive_seed
 from .scenes import SCENE_VERSION, SCENES, SceneDesc, build_scene, load_xml, resolve_quality
 from .variant import renderer_version, variant
@@ -26,16 +27,28 @@ from .variant import renderer_version, variant
 __all__ = ["variant", "renderer_version", "to_mitsuba", "make_sensor", "render_reference", "get_reference",
            "resolve_scene", "primary_hits", "reference_key"]
 
-def resolve_scene(scene, *, work_shape):
-    """A :class:`SceneDesc` from a built-in name, a path to a Mitsuba XML file, or a SceneDesc."""
+def resolve_scene(scene, *, work_shape=None, quality="default", defines=None, sensor=None):
+    """A :class:`SceneDesc` from a built-in name, a path to a Mitsuba XML file, or a SceneDesc.
+
+    Without ``work_shape`` a built-in scene takes the ``quality`` preset's
+    shape, and an XML scene about the preset's pixel count with its film's
+    aspect kept. ``work_shape='film'`` takes an XML film's own size.
+    ``defines`` and ``sensor`` apply to XML scenes only.
+    """
     if isinstance(scene, SceneDesc):
         return scene
     s = str(scene)
-    if s in SCENES:
-        return build_scene(s, work_shape=work_shape)
     if s.lower().endswith(".xml"):
-        return load_xml(s, work_shape=work_shape)
-    raise ValueError(f"unknown scene {s!r}: expected one of {', '.join(SCENES)} or a Mitsuba .xml file")
+        preset = resolve_quality(quality)
+        pixels = None if work_shape is not None else int(np.prod(preset["work_shape"]))
+        return load_xml(s, work_shape=work_shape, pixels=pixels, sensor=sensor, defines=defines)
+    if defines or sensor is not None:
+        raise SceneError(f"defines and sensor apply to Mitsuba .xml scenes only, not to {s!r}")
+    if work_shape == "film":
+        raise SceneError(f"work_shape 'film' applies to Mitsuba .xml scenes only, not to {s!r}")
+    if s in SCENES:
+        return build_scene(s, work_shape=resolve_quality(quality)["work_shape"] if work_shape is None else work_shape)
+    raise SceneError(f"unknown scene {s!r}: expected one of {', '.join(SCENES)} or a Mitsuba .xml file")
 
 
 # Renders are split into passes of at most this many spp so the progress bar moves.
@@ -75,10 +88,14 @@ def to_mitsuba(desc):
     import mitsuba as mi
 
     if desc.xml_path is not None:
-        scene = mi.load_file(str(desc.xml_path), optimize=False)
+        scene = getattr(desc, "mitsuba_scene", None)
+        if scene is None:
+            opts = desc.xml_options or {}
+            scene = load_xml(desc.xml_path, work_shape=desc.work_shape, sensor=opts.get("sensor"),
+                             defines=opts.get("defines")).mitsuba_scene
         n = len(scene.shapes())
         if n != len(desc.objects):
-            raise ValueError(f"{desc.xml_path}: {n} shapes now, {len(desc.objects)} when described")
+            raise SceneError(f"{desc.xml_path}: {n} shapes now, {len(desc.objects)} when described")
         return scene, np.arange(n + 1, dtype=np.uint32)
     d = {"type": "scene"}
     for obj in desc.objects:
@@ -105,6 +122,10 @@ def make_sensor(desc, work_shape, *, sampler="ldsampler"):
     variant()
     import mitsuba as mi
 
+    if getattr(desc, "sensor_dict", None) is not None:
+        from .xml_scene import xml_sensor
+
+        return xml_sensor(desc, work_shape, sampler=sampler)
     h, w = work_shape
     cam = desc.camera
     return mi.load_dict({
@@ -172,7 +193,9 @@ def primary_hits(scene, sensor, table, work_shape):
     uv = mi.Point2f(((cc.ravel() + 0.5) / w).astype(np.float32), ((rr.ravel() + 0.5) / h).astype(np.float32))
     rays, _ = sensor.sample_ray(0.0, 0.0, uv, mi.Point2f(0.5, 0.5))
     si = scene.ray_intersect(rays)
-    reg = dr.reinterpret_array(mi.UInt32, si.shape)
+    # A hit through an instance names the instance (the object), not the shape inside its group.
+    inst = dr.reinterpret_array(mi.UInt32, si.instance)
+    reg = dr.select(inst != 0, inst, dr.reinterpret_array(mi.UInt32, si.shape))
     valid = si.is_valid()
     n = si.sh_frame.n
     dr.eval(reg, valid, si.p, n)
@@ -204,13 +227,15 @@ def _primary_hits_scalar(mi, scene, sensor, table, shapes, work_shape):
             ray, _ = sensor.sample_ray(0.0, 0.0, mi.Point2f((c + 0.5) / w, (r + 0.5) / h), mi.Point2f(0.5, 0.5))
             si = scene.ray_intersect(ray)
             if si.is_valid():
-                ids[r, c] = by_name[si.shape.id()]
+                hit = si.instance if si.instance is not None else si.shape
+                ids[r, c] = by_name[hit.id()]
                 depth[r, c] = np.linalg.norm(np.array(si.p, np.float64) - eye)
                 normal[r, c] = si.sh_frame.n
     return ids, depth, normal
 
 
-def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None, progress=True):
+def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None, progress=True, defines=None,
+                     sensor=None, timings=None):
     """Render a reference: radiance (two halves), ids, lines, depth and normals.
 
     Parameters
@@ -223,32 +248,43 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
         Total samples per pixel (even, >= 2); overrides the preset.
     seed : int
         Rendering is deterministic for a given seed.
-    work_shape : (2,) tuple of int, optional
-        Overrides the preset's work shape (multiples of 3).
+    work_shape : (2,) tuple of int or 'film', optional
+        Overrides the preset's work shape (multiples of 3); ``'film'`` takes
+        an XML scene's film size. An XML scene otherwise gets about the
+        preset's pixel count with its film's aspect.
     progress : bool
         Show a progress bar on stderr.
+    defines : dict, optional
+        Values of an XML scene's ``<default>`` parameters.
+    sensor : int, optional
+        Which sensor of an XML scene (default 0).
+    timings : dict, optional
+        Filled with ``render_s`` (path tracing and ray casting),
+        ``tessellate_s`` and ``raster_s`` (pyrender ids and lines).
 
     Returns
     -------
     Reference
         ``radiance`` (H, W, 3) float32 is the mean of ``halves`` (2, H, W, 3).
+        XML scenes add ``id_agreement``, ``lines_on_discontinuity`` and
+        ``notes`` to ``meta``.
     """
+    import time
     from tqdm import tqdm
 
     preset = resolve_quality(quality)
-    shape = tuple(work_shape) if work_shape is not None else tuple(preset["work_shape"])
     total = int(preset["spp"] if spp is None else spp)
     if total < 2 or total % 2:
         raise ValueError(f"spp must be an even integer >= 2 (two independent halves), got {spp!r}")
     seed = int(seed)
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
-    desc = resolve_scene(scene, work_shape=shape)
+    desc = resolve_scene(scene, work_shape=work_shape, quality=quality, defines=defines, sensor=sensor)
     shape = tuple(desc.work_shape)
     variant()
     import mitsuba as mi
 
-    from .lines import line_buffer
+    from .agreement import agreement, scene_lines
 
     mscene, table = to_mitsuba(desc)
     if desc.xml_path is not None:
@@ -260,6 +296,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
     half_spp = total // 2
     chunks = _chunks(half_spp)
     halves = np.zeros((2,) + shape + (3,), np.float32)
+    t_render = time.perf_counter()
     with tqdm(total=total + 1, unit="spp", desc=f"render {desc.name} {shape[1]}x{shape[0]}",
               file=sys.stderr, disable=not progress, leave=True) as bar:
         for half in range(2):
@@ -272,10 +309,15 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
             halves[half] = (acc / half_spp).astype(np.float32)
         ids, depth, normal = primary_hits(mscene, sensor, table, shape)
         bar.update(1)
+    t_render = time.perf_counter() - t_render
     bad = int(np.count_nonzero(~np.isfinite(halves)))
     if bad:
         raise RuntimeError(f"Mitsuba produced {bad} non-finite radiance values for scene {desc.name!r}")
-    lines = line_buffer(desc, shape)
+    t_raster = time.perf_counter()
+    lines, raster = scene_lines(desc, shape, ids, depth)
+    t_raster = time.perf_counter() - t_raster
+    if timings is not None:
+        timings.update(render_s=t_render, raster_s=t_raster, tessellate_s=float(getattr(desc, "tessellate_s", 0.0)))
     radiance = (0.5 * (halves[0].astype(np.float64) + halves[1])).astype(np.float32)
     meta = {
         "scene": desc.name,
@@ -288,16 +330,26 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
         "scene_version": SCENE_VERSION,
         "objects": json.dumps(desc.object_names),
     }
+    if desc.xml_path is not None:
+        fig = agreement(raster, ids, lines, depth, normal, fallback=desc.fallback)
+        meta["id_agreement"] = f"{fig['id_agreement']:.6f}"
+        if fig["lines_on_discontinuity"] is not None:
+            meta["lines_on_discontinuity"] = f"{fig['lines_on_discontinuity']:.6f}"
+            meta["lines_on_discontinuity_or_crease"] = f"{fig['lines_on_discontinuity_or_crease']:.6f}"
+        meta["integrator"] = str(desc.integrator)
+        if desc.notes:
+            meta["notes"] = "; ".join(desc.notes)
+        if desc.xml_options and desc.xml_options.get("defines"):
+            meta["defines"] = json.dumps(desc.xml_options["defines"], sort_keys=True)
     return Reference(radiance, ids=ids, lines=lines, depth=depth, normal=normal, halves=halves, meta=meta)
 
 
-def reference_key(scene, *, quality="default", spp=None, seed=0, work_shape=None):
+def reference_key(scene, *, quality="default", spp=None, seed=0, work_shape=None, defines=None, sensor=None):
     """The cache key of a reference: everything that affects its pixels."""
     from .lines import LINES_VERSION
 
     preset = resolve_quality(quality)
-    shape = tuple(work_shape) if work_shape is not None else tuple(preset["work_shape"])
-    desc = resolve_scene(scene, work_shape=shape)
+    desc = resolve_scene(scene, work_shape=work_shape, quality=quality, defines=defines, sensor=sensor)
     key = {
         "scene": desc.name,
         "work_shape": list(desc.work_shape),
@@ -311,10 +363,16 @@ def reference_key(scene, *, quality="default", spp=None, seed=0, work_shape=None
     }
     if desc.xml_path is not None:
         key["xml_sha256"] = hashlib.sha256(Path(desc.xml_path).read_bytes()).hexdigest()
+        opts = desc.xml_options or {}
+        # Included files, the -D style defines and the sensor all change the image.
+        key["xml_files"] = opts.get("files", {})
+        key["defines"] = opts.get("defines", {})
+        key["sensor"] = int(opts.get("sensor", 0))
     return key
 
 
-def get_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None, cache_dir=None, progress=True):
+def get_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None, cache_dir=None, progress=True,
+                  defines=None, sensor=None):
     """The reference for these settings from the cache, rendering it only if absent.
 
     Returns
@@ -325,11 +383,12 @@ def get_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None
     """
     from ..io.cache import cached_reference
 
-    key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape)
+    key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, defines=defines,
+                        sensor=sensor)
 
     def produce():
         return render_reference(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape,
-                                progress=progress)
+                                progress=progress, defines=defines, sensor=sensor)
 
     return cached_reference(key, produce, cache_dir=cache_dir)
 

@@ -66,6 +66,12 @@ class Camera:
     fov_axis : {'x', 'y'}
     near, far : float
         Clip distances.
+    projection : (4, 4) ndarray, optional
+        OpenGL projection matrix (pyrender's camera space) that replaces the
+        symmetric frustum of ``fov_deg``: a user's sensor fitted to its rays
+        (off-centre crops, principal-point offsets, orthographic).
+    orthographic : bool
+        ``projection`` is orthographic.
     """
 
     to_world: np.ndarray
@@ -73,6 +79,8 @@ class Camera:
     fov_axis: str = "y"
     near: float = 0.01
     far: float = 1000.0
+    projection: np.ndarray | None = None
+    orthographic: bool = False
 
     @classmethod
     def look_at(cls, origin, target, up=(0.0, 1.0, 0.0), *, fov_deg=45.0, near=0.01, far=1000.0):
@@ -140,6 +148,11 @@ class SceneDesc:
     max_depth: int = 8
     xml_path: Path | None = None
     integrator: str = "path"
+    # XML scenes only (oracle.rendering.xml_scene): objects whose ids and lines come from the ray tracer,
+    # what differs from a plain scene, and how the scene was loaded (part of the cache key).
+    fallback: tuple = ()
+    notes: list = dataclasses.field(default_factory=list)
+    xml_options: dict | None = None
 
     @property
     def object_names(self):
@@ -156,6 +169,9 @@ class SceneDesc:
         h.update(repr(self.emitters).encode())
         h.update(np.asarray(self.camera.to_world, np.float64).tobytes())
         h.update(repr((self.camera.fov_deg, self.camera.fov_axis, self.max_depth, self.integrator)).encode())
+        if self.camera.projection is not None:
+            h.update(np.asarray(self.camera.projection, np.float64).tobytes())
+            h.update(repr((self.fallback, self.camera.orthographic)).encode())
         return h.hexdigest()
 
 
@@ -562,59 +578,12 @@ def build_scene(name, *, work_shape=None):
     return _BUILDERS[name](shape)
 
 
-def load_xml(path, *, work_shape=None):
-    """Describe a user's Mitsuba 3 XML scene for rendering and rasterization.
+def load_xml(path, *, work_shape=None, pixels=None, sensor=None, defines=None):
+    """Describe a user's Mitsuba 3 XML scene; see :func:`oracle.rendering.xml_scene.load_xml`.
 
-    Meshes are extracted with ``mi.traverse`` (vertex positions and faces, in
-    world space) and the camera from the first sensor. Materials and lights
-    stay in the XML, which :mod:`oracle.rendering.render` loads itself.
-
-    Parameters
-    ----------
-    path : str or Path
-    work_shape : (2,) tuple of int, optional
-        Work-image shape; default the XML film size rounded down to multiples of 3.
-
-    Returns
-    -------
-    SceneDesc
-        With ``xml_path`` set; object ``k`` is ``scene.shapes()[k]``.
+    Without ``work_shape`` and ``pixels`` the work shape is the film's own
+    size rounded to multiples of 3.
     """
-    from .variant import variant  # sets the Mitsuba variant once per process
+    from .xml_scene import load_xml as _load
 
-    import mitsuba as mi
-
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"scene file {path} does not exist")
-    variant()
-    try:
-        scene = mi.load_file(str(path), optimize=False)
-    except Exception as exc:  # Mitsuba raises RuntimeError with its parser message
-        raise ValueError(f"{path}: Mitsuba cannot load it: {exc}") from None
-    objs = []
-    for k, shape in enumerate(scene.shapes()):
-        sid = shape.id() or f"shape_{k}"
-        if not shape.is_mesh():
-            raise ValueError(f"{path}: shape {sid!r} ({type(shape).__name__}) is not a triangle mesh; "
-                             "only mesh shapes can be rasterized for ids and lines")
-        sp = mi.traverse(shape)
-        v = np.array(sp["vertex_positions"], np.float32).reshape(-1, 3)
-        f = np.array(sp["faces"], np.int64).reshape(-1, 3)
-        objs.append(SceneObject(sid, v, f, None, None, bool(shape.has_vertex_normals())))
-    if not scene.sensors():
-        raise ValueError(f"{path}: the scene has no sensor (camera)")
-    sensor = scene.sensors()[0]
-    sp = mi.traverse(sensor)
-    to_world = np.array(sp["to_world"].matrix, np.float64).reshape(4, 4)
-    size = [int(x) for x in sensor.film().size()]  # (width, height)
-    if work_shape is None:
-        work_shape = (size[1] - size[1] % 3, size[0] - size[0] % 3)
-    work_shape = _check_work_shape(work_shape)
-    fov_x = float(np.array(sp["x_fov"]).ravel()[0])
-    # The XML's vertical fov is kept; a work shape of another aspect widens or narrows the view.
-    fov_y = 2 * np.degrees(np.arctan(np.tan(np.radians(fov_x) / 2) * size[1] / size[0]))
-    near = float(np.array(sp["near_clip"]).ravel()[0]) if "near_clip" in sp else 0.01
-    far = float(np.array(sp["far_clip"]).ravel()[0]) if "far_clip" in sp else 1e4
-    cam = Camera(to_world, float(fov_y), "y", near, far)
-    return SceneDesc(path.stem, f"Mitsuba XML scene {path.name}", objs, cam, work_shape, xml_path=path.resolve())
+    return _load(path, work_shape=work_shape, pixels=pixels, sensor=sensor, defines=defines)
