@@ -10,9 +10,13 @@ matrix:
 * ``disk``: the unit disk in the plane z = 0;
 * ``cylinder``: the open tube of radius 1 from z = 0 to z = 1 (no caps).
 
-Curved outlines are inscribed polygons; the number of segments is chosen so
-that the chord's sagitta (how far the polygon falls inside the true outline)
-stays below ``tol_px`` work pixels at the shape's projected radius.
+Curved outlines are polygons whose vertices are pushed out by half their
+deepest inward error, so the mesh straddles the true outline (an inscribed
+polygon would shrink every silhouette the same way and flip the pixels whose
+centres lie in the gap). The number of segments is chosen so that the whole
+error band stays within ``tol_px`` work pixels at the shape's projected
+radius; a sphere's triangles sag about twice as deep as its circles' chords,
+which the count accounts for.
 """
 
 from __future__ import annotations
@@ -135,7 +139,14 @@ def tessellate(kind, to_world, *, pixels_per_unit, tol_px=0.25):
         centre, radius = _bound(kind, m)
         # The circles' radius in world units: the largest scale of the x-y plane of the primitive.
         r_circle = float(np.linalg.norm(m[:3, :2], 2))
-        n = segments_for(r_circle * float(pixels_per_unit(centre, radius)), tol_px=tol_px)
+        n = segments_for(r_circle * float(pixels_per_unit(centre, radius)),
+                         tol_px=tol_px / 2 if kind == "sphere" else tol_px)
     v, f = unit_primitive(kind, n)
+    if kind == "sphere":
+        # Face centres sag by about sin^2(pi / n) of the radius; vertices go out by half of it.
+        v = v * (1.0 + 0.5 * np.sin(np.pi / n) ** 2)
+    elif kind in ("disk", "cylinder"):
+        v = v.copy()
+        v[:, :2] *= 1.0 + 0.5 * (1.0 - np.cos(np.pi / n))
     w = v @ m[:3, :3].T + m[:3, 3]
     return w.astype(np.float32), f
