@@ -81,6 +81,9 @@ def describe(info, ref):
     out.append(line)
     layers = {"ids": ref.ids, "lines": ref.lines, "depth": ref.depth, "normal": ref.normal, "halves": ref.halves}
     out.append("  layers      " + ", ".join(f"{k}: {'yes' if v is not None else 'no'}" for k, v in layers.items()))
+    from .cmd_render import agreement_lines
+
+    out.extend(f"  {line}" for line in agreement_lines(ref.meta or {}))
     if info["metadata"]:
         out.append("  metadata    " + ", ".join(f"{k}={v}" for k, v in sorted(info["metadata"].items())))
     return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -21,6 +22,14 @@ def register(subparsers):
     p.add_argument("--quality", default="default", choices=tuple(QUALITY), help="resolution/spp preset (default: default)")
     p.add_argument("--spp", type=int, default=None, help="total samples per pixel, even (overrides the preset)")
     p.add_argument("--seed", type=int, default=0, help="rendering seed (default 0)")
+    p.add_argument("--size", metavar="ROWSxCOLS|film", default=None,
+                   help="work image size, multiples of 3 (overrides the preset's), or 'film' for an XML "
+                        "scene's own film size; by default an XML scene keeps its film's aspect at about the "
+                        "preset's pixel count")
+    p.add_argument("--define", "-D", action="append", metavar="KEY=VALUE", default=None,
+                   help="value of a <default> parameter of an XML scene, like Mitsuba's -D (repeatable)")
+    p.add_argument("--sensor", type=int, default=None, metavar="N",
+                   help="which <sensor> of an XML scene to render (0-based, default 0)")
     p.add_argument("-o", "--output", metavar="FILE", default=None, help="also copy the reference EXR to FILE")
     p.add_argument("--cache-dir", default=None, help="cache directory (default: $DCM_BENCH_CACHE or ~/.cache/dcm-bench)")
     p.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
@@ -53,13 +62,44 @@ def run_render(args):
             raise ValueError(f"-o/--output must name an .exr file, got {out}")
         if not out.parent.exists():
             raise ValueError(f"-o/--output: directory {out.parent} does not exist")
-    ref, path = get_reference(args.scene, quality=args.quality, spp=args.spp, seed=args.seed,
-                              cache_dir=args.cache_dir, progress=not args.no_progress)
+    from oracle.rendering.xml_scene import parse_defines, parse_size
+
+    is_xml = str(args.scene).lower().endswith(".xml")
+    if not is_xml and (args.define or args.sensor is not None or args.size == "film"):
+        raise ValueError("--define, --sensor and --size film apply to Mitsuba .xml scenes only")
+    if args.sensor is not None and args.sensor < 0:
+        raise ValueError(f"--sensor must be >= 0, got {args.sensor}")
+    size = parse_size(args.size)
+    ref, path = get_reference(args.scene, quality=args.quality, spp=args.spp, seed=args.seed, work_shape=size,
+                              cache_dir=args.cache_dir, progress=not args.no_progress,
+                              defines=parse_defines(args.define) if is_xml else None, sensor=args.sensor)
     h, w = ref.shape
     print(f"reference: {path}")
     print(f"  scene {ref.meta.get('scene')}, work {h}x{w}, {ref.meta.get('spp')} spp, seed {ref.meta.get('seed')}, "
           f"{ref.meta.get('renderer')}")
+    for line in agreement_lines(ref.meta):
+        print(f"  {line}")
     if out is not None:
         shutil.copyfile(path, out)
         print(f"copied to: {out}")
     return 0
+
+
+def agreement_lines(meta):
+    """The agreement figures and notes of an XML scene's reference, as printable lines (none for built-ins)."""
+    out = []
+    if "id_agreement" in meta:
+        out.append(f"ids         pyrender equals the ray tracer on {100 * float(meta['id_agreement']):.2f}% of pixels")
+    if "lines_on_discontinuity" in meta:
+        out.append(f"lines       {100 * float(meta['lines_on_discontinuity']):.2f}% of line pixels on a ray-traced "
+                   f"id/depth discontinuity ({100 * float(meta['lines_on_discontinuity_or_crease']):.2f}% "
+                   "counting creases)")
+    notes = meta.get("notes", [])
+    if isinstance(notes, str):
+        try:
+            notes = json.loads(notes)
+        except ValueError:
+            notes = [notes]
+    for note in notes if isinstance(notes, list) else [notes]:
+        out.append(f"note        {note}")
+    return out

@@ -338,7 +338,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
             meta["lines_on_discontinuity_or_crease"] = f"{fig['lines_on_discontinuity_or_crease']:.6f}"
         meta["integrator"] = str(desc.integrator)
         if desc.notes:
-            meta["notes"] = "; ".join(desc.notes)
+            meta["notes"] = json.dumps(list(desc.notes))
         if desc.xml_options and desc.xml_options.get("defines"):
             meta["defines"] = json.dumps(desc.xml_options["defines"], sort_keys=True)
     return Reference(radiance, ids=ids, lines=lines, depth=depth, normal=normal, halves=halves, meta=meta)
