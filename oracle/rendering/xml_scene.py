@@ -125,21 +125,36 @@ def work_shape_for(rows, cols, *, pixels=None, size=None):
 
 
 def _clean(msg):
-    """Mitsuba's message without its C++ source location prefix."""
-    return re.sub(r"^\s*\[[\w.]+:\d+\]\s*", "", str(msg)).strip()
+    """Mitsuba's message on one line, without its C++ source location prefix."""
+    text = re.sub(r"^\s*\[[\w.]+:\d+\]\s*", "", str(msg)).strip()
+    return re.sub(r"\s*\n\s*", " ", text)
 
 
-def _search_paths(mi):
+def _search_paths(mi, path):
+    """The folders Mitsuba looked in: the file resolver's, then the scene's own ``<path>`` elements."""
     fr = mi.file_resolver()
-    return [str(fr[i]) for i in range(len(fr))]
+    out = [str(fr[i]) for i in range(len(fr))]
+    try:
+        text = Path(path).read_text(errors="replace")
+    except OSError:
+        text = ""
+    for value in re.findall(r"<path\s+value\s*=\s*[\"']([^\"']*)[\"']", text):
+        p = (Path(path).resolve().parent / value).resolve()
+        if str(p) not in out:
+            out.append(str(p))
+    return out
 
 
 def _scene_error(path, exc, mi, variant):
     msg = _clean(exc)
     low = msg.lower()
+    unused = re.findall(r"\$(\w+)=", msg)
+    if "unused parameters" in low and unused:
+        return SceneError(f"{path}: --define names parameter(s) the scene does not declare or use: "
+                          f"{', '.join(unused)}")
     if "not found" in low or "no such file" in low:
         return SceneError(f"{path}: a file it names is missing: {msg} (search paths tried: "
-                          f"{', '.join(_search_paths(mi))})")
+                          f"{', '.join(_search_paths(mi, path))})")
     if "variant" in low or "spectral mode" in low or "rgb mode" in low or "polarized" in low:
         return SceneError(f"{path}: cannot run in Mitsuba variant {variant} (the variant this toolkit uses): {msg}")
     return SceneError(f"{path}: Mitsuba cannot load it: {msg}")
