@@ -277,7 +277,8 @@ def scene_parts(scene, *, quality="default", work_shape=None):
 
     mscene, table = render.to_mitsuba(desc)
     if desc.xml_path is not None:
-        integrator = mscene.integrator()
+        # Mitsuba's default when the XML names none.
+        integrator = mscene.integrator() or mi.load_dict({"type": "path"})
     else:
         integrator = mi.load_dict({"type": desc.integrator, "max_depth": int(desc.max_depth), "rr_depth": 5})
     return mscene, render.make_sensor(desc, shape), integrator, table, desc

@@ -288,7 +288,8 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
 
     mscene, table = to_mitsuba(desc)
     if desc.xml_path is not None:
-        integ = mscene.integrator()
+        # Mitsuba's default when the XML names none.
+        integ = mscene.integrator() or mi.load_dict({"type": "path"})
     else:
         integ = mi.load_dict({"type": desc.integrator, "max_depth": int(desc.max_depth), "rr_depth": 5})
     sensor = make_sensor(desc, shape)
