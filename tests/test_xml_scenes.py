@@ -220,7 +220,7 @@ def test_wrapping_integrators_give_the_film_rgb(tmp_path, wrapper):
     assert background.sum() > 500
     np.testing.assert_allclose(ref.radiance[background], np.broadcast_to([0.25, 0.5, 0.75], (background.sum(), 3)),
                                rtol=1e-5)
-    assert (wrapper in ref.meta.get("notes", "")) == bool(wrapper)
+    assert ("integrator wraps another" in ref.meta.get("notes", "")) == bool(wrapper)
 
 
 # -- fallback and agreement ---------------------------------------------------------------------------------------
