@@ -47,6 +47,8 @@ def run_scenes(args):
         h, w = p["work_shape"]
         s = p["scale"]
         print(f"  {q:9s} work {h}x{w}, output {h // s}x{w // s}, {p['spp']} spp")
+    print("a Mitsuba .xml scene keeps its film's aspect at about the preset's pixel count "
+          "(render --size ROWSxCOLS or --size film to choose)")
     return 0
 
 
