@@ -141,7 +141,9 @@ def rasterize(desc, work_shape=None, *, crease_deg=30.0):
     ids : (H, W) uint32 ndarray
         Object id (``desc.objects`` index + 1), 0 = background.
     depth : (H, W) float32 ndarray
-        Eye-space depth along the view axis, ``inf`` for background.
+        Eye-space depth along the view axis, ``inf`` for background; for an
+        orthographic camera its reciprocal, so that on a plane the line rule
+        sees a quantity affine in screen space either way.
     """
     h, w = (int(x) for x in (desc.work_shape if work_shape is None else work_shape))
     pr = _pyrender_compat.pyrender()

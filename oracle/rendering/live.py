@@ -269,7 +269,7 @@ def scene_parts(scene, *, quality="default", work_shape=None):
     from . import render
     from .scenes import resolve_quality
 
-    resolve_quality(quality)
+    resolve_quality(quality)  # a bad preset name fails here, before any loading
     desc = render.resolve_scene(scene, work_shape=work_shape, quality=quality)
     shape = tuple(desc.work_shape)
     render.variant()
