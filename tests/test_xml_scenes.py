@@ -223,6 +223,17 @@ def test_wrapping_integrators_give_the_film_rgb(tmp_path, wrapper):
     assert ("integrator wraps another" in ref.meta.get("notes", "")) == bool(wrapper)
 
 
+def test_spectral_values_load_in_the_rgb_variant(tmp_path):
+    # A spectrum of 0.5 over 400-700 nm is converted to RGB near 0.5 (Mitsuba's conversion tints it a
+    # little: the CIE curves extend beyond the range given).
+    body = ("<emitter type='constant'><spectrum name='radiance' value='400:0.5, 700:0.5'/></emitter>"
+            "<shape type='sphere'><float name='radius' value='0.5'/></shape>")
+    ref = R.render_reference(str(_scene(tmp_path, body)), quality="ci", spp=2, work_shape=(30, 30), progress=False)
+    bg = ref.radiance[0, 0]
+    assert np.all((bg > 0.35) & (bg < 0.7)) and 0.45 < bg.mean() < 0.55
+    np.testing.assert_allclose(ref.radiance[0], np.broadcast_to(bg, (30, 3)), rtol=1e-5)
+
+
 # -- fallback and agreement ---------------------------------------------------------------------------------------
 
 
