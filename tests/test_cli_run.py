@@ -140,7 +140,8 @@ def test_user_mitsuba_scene(tmp_path, capsys, monkeypatch):
     assert cli.main(["run", "--scene", str(CBOX), "--sampler", "random", "--quality", "ci", "--checkpoints", "5",
                      "-o", str(out), "--no-report"]) == 0, capsys.readouterr().err
     refs = json.loads((out / "references.json").read_text())
-    assert refs["cbox"]["kind"] == "xml" and refs["cbox"]["work_shape"] == [96, 144]
+    # The 256x256 film keeps its square aspect at about the ci preset's 96 x 144 pixels.
+    assert refs["cbox"]["kind"] == "xml" and refs["cbox"]["work_shape"] == [117, 117]
     assert refs["cbox"]["floor"]["rel_l1"] > 0
     assert [r["scene"] for r in runner.read_results(out / "results.csv")] == ["cbox"]
 
