@@ -67,6 +67,9 @@ def test_tessellation_adapts_to_projected_size():
     near, _ = T.tessellate("sphere", m, pixels_per_unit=lambda c, r: 5.0)
     far, _ = T.tessellate("sphere", m, pixels_per_unit=lambda c, r: 500.0)
     assert len(far) > 4 * len(near)
+    # A sphere around the camera (enormous projected size) stays a bounded mesh.
+    _, huge = T.tessellate("sphere", m, pixels_per_unit=lambda c, r: 1e9)
+    assert len(huge) <= 512 * 256 * 2
 
 
 def test_sphere_silhouette_matches_the_ray_tracer(tmp_path):

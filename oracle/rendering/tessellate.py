@@ -28,8 +28,9 @@ __all__ = ["ANALYTIC", "segments_for", "unit_primitive", "tessellate"]
 ANALYTIC = ("sphere", "rectangle", "disk", "cylinder")
 
 # Bounds on the segments of a full circle: below 8 a small sphere is visibly a polygon to the
-# crease detector; above 2048 a shape filling the view costs more to raster than it gains.
-_MIN_SEGMENTS, _MAX_SEGMENTS = 8, 2048
+# crease detector; above 1024 (512 around a sphere, whose faces grow as the square) a shape that
+# fills the view, or holds the camera, costs more to raster than it gains.
+_MIN_SEGMENTS, _MAX_SEGMENTS, _MAX_SPHERE_SEGMENTS = 8, 1024, 512
 
 
 def segments_for(radius_px, *, tol_px=0.25):
@@ -45,7 +46,7 @@ def segments_for(radius_px, *, tol_px=0.25):
     Returns
     -------
     n : int
-        Between 8 and 2048.
+        Between 8 and 1024.
     """
     r = float(radius_px)
     tol = float(tol_px)
@@ -141,6 +142,8 @@ def tessellate(kind, to_world, *, pixels_per_unit, tol_px=0.25):
         r_circle = float(np.linalg.norm(m[:3, :2], 2))
         n = segments_for(r_circle * float(pixels_per_unit(centre, radius)),
                          tol_px=tol_px / 2 if kind == "sphere" else tol_px)
+        if kind == "sphere":
+            n = min(n, _MAX_SPHERE_SEGMENTS)
     v, f = unit_primitive(kind, n)
     if kind == "sphere":
         # Face centres sag by about sin^2(pi / n) of the radius; vertices go out by half of it.

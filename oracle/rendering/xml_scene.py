@@ -280,8 +280,10 @@ def _fit_camera(mi, sensor, work_shape, near, far):
         fov_deg = float(2 * np.degrees(np.arctan(abs(c) / 2)))
 
         def pixels_per_unit(centre, radius):
-            z = float(np.dot(np.asarray(centre) - eye, view)) - radius
-            return focal / max(z, n, 1e-6)
+            z = float(np.dot(np.asarray(centre) - eye, view))
+            if z + radius < 0:  # wholly behind the camera: never seen
+                return 0.0
+            return focal / max(z - radius, n, 1e-6)
     return to_world, P, ortho, fov_deg, pixels_per_unit
 
 
