@@ -10,7 +10,12 @@ from oracle.rendering import render as R
 from oracle.rendering import tessellate as T
 from oracle.rendering.agreement import agreement, discontinuities
 from oracle.rendering.lines import raster_ids
-from oracle.rendering.xml_scene import load_xml, parse_defines, parse_size, work_shape_for
+from oracle.rendering.xml_scene import (
+    load_xml,
+    parse_defines,
+    parse_size,
+    work_shape_for,
+)
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "mitsuba-data"
 SHARED = sorted(p for p in DATA.rglob("*.xml") if "fragments" not in p.parts) if DATA.is_dir() else []
@@ -323,7 +328,7 @@ def test_cli_bad_scene_is_one_line_and_exit_2(tmp_path, capsys):
 @pytest.mark.parametrize("path", SHARED, ids=[p.name for p in SHARED])
 def test_shared_scene_renders_with_its_aspect_and_agreeing_ids(path):
     desc = load_xml(path, pixels=60 * 60)
-    W, H, cw, ch = desc.film_geometry[:4]
+    cw, ch = desc.film_geometry[2:4]
     rows, cols = desc.work_shape
     assert abs(cols / rows - cw / ch) <= 3 / rows
     ref = R.render_reference(str(path), quality="ci", spp=2, work_shape=desc.work_shape, progress=False)
@@ -345,6 +350,7 @@ def test_shared_scene_runs_through_the_benchmark(tmp_path, monkeypatch):
     assert code == 0
     import csv
 
-    rows = list(csv.DictReader(open(out / "results.csv")))
+    with open(out / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
     assert rows and rows[0]["status"] == "ok"
     assert (int(rows[0]["work_height"]), int(rows[0]["work_width"])) == (42, 336)  # the film's 8:1

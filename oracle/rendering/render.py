@@ -270,6 +270,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
         ``notes`` to ``meta``.
     """
     import time
+
     from tqdm import tqdm
 
     preset = resolve_quality(quality)

@@ -189,7 +189,7 @@ def _parse(mi, path, defines, variant):
     try:
         state = P.parse_file(cfg, str(path), **defines)
         P.transform_all(cfg, state)
-    except Exception as exc:  # Mitsuba raises RuntimeError with its parser message (file, line, column)
+    except (RuntimeError, TypeError, ValueError) as exc:  # Mitsuba: its message, file, line, column
         raise _scene_error(path, exc, mi, variant) from None
     return P, cfg, state
 
@@ -307,7 +307,7 @@ def xml_sensor(desc, work_shape, *, sampler="ldsampler"):
     d["sampler"] = {"type": sampler}
     try:
         return mi.load_dict(d)
-    except Exception as exc:
+    except (RuntimeError, TypeError, ValueError) as exc:
         raise SceneError(f"{desc.xml_path}: cannot build its sensor at {h}x{w}: {_clean(exc)}") from None
 
 
@@ -419,7 +419,7 @@ def load_xml(path, *, work_shape=None, pixels=None, sensor=None, defines=None):
         files = [str(f) for f in state.files]
         try:
             scene = P.instantiate(cfg, state)
-        except Exception as exc:
+        except (RuntimeError, TypeError, ValueError) as exc:
             raise _scene_error(path, exc, mi, var) from None
         msensor = scene.sensors()[index]
         film = msensor.film()
@@ -513,7 +513,7 @@ def _instance_geometry(mi, children, shape, ppu):
     for d in children:
         try:
             obj = mi.load_dict(d)
-        except Exception:  # a child that only loads inside its group: leave it to the ray tracer
+        except (RuntimeError, TypeError, ValueError):  # loads only inside its group: ray-trace it
             return None
         geom = _shape_geometry(mi, obj, m, ppu)
         if geom is None:
