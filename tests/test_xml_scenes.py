@@ -124,6 +124,36 @@ def test_instances_compose_the_group_transform(tmp_path):
     assert np.mean(raster_ids(desc) == ids) >= 0.995
 
 
+_SCALAR = """
+import os, sys
+os.environ["DCM_BENCH_MITSUBA_VARIANT"] = "scalar_rgb"
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from oracle.rendering import render as R
+ref = R.render_reference(sys.argv[2], quality="ci", spp=2, work_shape=(30, 30), progress=False)
+assert ref.meta["renderer"].endswith("scalar_rgb")
+assert set(np.unique(ref.ids)) == {0, 1, 2}, np.unique(ref.ids)
+print("ok", ref.meta["id_agreement"])
+"""
+
+
+def test_instances_in_the_scalar_variant(tmp_path):
+    import subprocess
+    import sys
+
+    body = ('<shape type="shapegroup" id="g"><shape type="sphere"><float name="radius" value="0.5"/></shape>'
+            '</shape><shape type="instance"><ref id="g"/><transform name="to_world"><translate x="1"/></transform>'
+            '</shape><shape type="instance"><ref id="g"/><transform name="to_world"><translate x="-1"/>'
+            '</transform></shape>')
+    p = _scene(tmp_path, body)
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "-c", _SCALAR, str(root), str(p)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    last = r.stdout.rstrip().rsplit("ok ", 1)[-1]
+    assert float(last) >= 0.99
+
+
 # -- framing ------------------------------------------------------------------------------------------------------
 
 
@@ -310,6 +340,23 @@ def test_no_sensor_parse_error_and_variant_messages(tmp_path):
         load_xml(_write(tmp_path, "<integrator type='stokes'><integrator type='path'/></integrator>"))
     with pytest.raises(SceneError, match="does not declare or use: nope"):
         load_xml(_write(tmp_path, "<shape type='sphere'/>"), defines={"nope": "1"})
+
+
+def test_render_and_inspect_print_the_figures_and_notes(tmp_path, capsys):
+    from bench.cli import main
+
+    (tmp_path / "curve.txt").write_text("-1.5 -1 0 0.3\n-0.5 1 0 0.3\n0.5 -1 0 0.3\n1.5 1 0 0.3\n")
+    p = _scene(tmp_path, '<shape type="linearcurve"><string name="filename" value="curve.txt"/></shape>'
+                         '<shape type="sphere"><float name="radius" value="0.3"/></shape>')
+    exr = tmp_path / "ref.exr"
+    assert main(["render", str(p), "--quality", "ci", "--spp", "2", "--size", "30x30", "--no-progress",
+                 "--cache-dir", str(tmp_path / "c"), "-o", str(exr)]) == 0
+    printed = capsys.readouterr().out
+    assert "work 30x30" in printed and "pyrender equals the ray tracer on" in printed
+    assert main(["inspect", str(exr), "--no-png"]) == 0
+    printed = capsys.readouterr().out
+    assert "pyrender equals the ray tracer on" in printed and "% of line pixels on a ray-traced" in printed
+    assert "linearcurve_0 (linearcurve)" in printed and "from the ray tracer" in printed
 
 
 def test_cli_bad_scene_is_one_line_and_exit_2(tmp_path, capsys):

@@ -240,10 +240,16 @@ def _fit_camera(mi, sensor, work_shape, near, far):
     rr, cc = np.meshgrid(np.linspace(0, h - 1, 5), np.linspace(0, w - 1, 5), indexing="ij")
     uf = ((cc.ravel() + 0.5) / w)
     vf = ((rr.ravel() + 0.5) / h)
-    rays, _ = sensor.sample_ray(0.0, 0.0, mi.Point2f(uf.astype(np.float32), vf.astype(np.float32)),
-                                mi.Point2f(0.5, 0.5))
-    o = np.array(rays.o, np.float64).reshape(3, -1).T
-    d = np.array(rays.d, np.float64).reshape(3, -1).T
+    if mi.variant().startswith("scalar"):
+        rays = [sensor.sample_ray(0.0, 0.0, mi.Point2f(float(a), float(b)), mi.Point2f(0.5, 0.5))[0]
+                for a, b in zip(uf, vf)]
+        o = np.array([np.array(r.o, np.float64).ravel() for r in rays])
+        d = np.array([np.array(r.d, np.float64).ravel() for r in rays])
+    else:
+        rays, _ = sensor.sample_ray(0.0, 0.0, mi.Point2f(uf.astype(np.float32), vf.astype(np.float32)),
+                                    mi.Point2f(0.5, 0.5))
+        o = np.array(rays.o, np.float64).reshape(3, -1).T
+        d = np.array(rays.d, np.float64).reshape(3, -1).T
     to_world = np.array(sensor.world_transform().matrix, np.float64).reshape(4, 4)
     inv = np.linalg.inv(to_world)
     oc = o @ inv[:3, :3].T + inv[:3, 3]
