@@ -122,6 +122,12 @@ def test_instances_compose_the_group_transform(tmp_path):
     ids, _, _ = _hits(desc)
     assert set(np.unique(ids)) == {0, 1, 2}  # each instance is its own object
     assert np.mean(raster_ids(desc) == ids) >= 0.995
+    # The live oracle names the same objects.
+    from oracle.rendering.live import LiveMitsubaOracle
+
+    oracle = LiveMitsubaOracle.for_scene(desc, spp=1, with_lines=False)
+    rows, cols = np.divmod(np.arange(ids.size), ids.shape[1])
+    np.testing.assert_array_equal(oracle.evaluate(rows, cols)[1].reshape(ids.shape), ids)
 
 
 _SCALAR = """

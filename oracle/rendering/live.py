@@ -178,14 +178,17 @@ class _Tracer:
                 ray, _ = self.sensor.sample_ray(t, 0.5, pos, mi.Point2f(0.5))
                 si = self.scene.ray_intersect(ray)
                 if si.is_valid():
-                    out[i] = index.get(id(si.shape), 0)
+                    hit = si.instance if si.instance is not None else si.shape
+                    out[i] = index.get(id(hit), 0)
             return out
         pos = mi.Point2f(
             mi.Float((cols.astype(np.float32) + 0.5) / W), mi.Float((rows.astype(np.float32) + 0.5) / H)
         )
         ray, _ = self.sensor.sample_ray(t, 0.5, pos, mi.Point2f(0.5))
         si = self.scene.ray_intersect(ray)
-        reg = dr.reinterpret_array(mi.UInt32, si.shape)
+        # A hit through an instance names the instance (the object), not the shape inside its group.
+        inst = dr.reinterpret_array(mi.UInt32, si.instance)
+        reg = dr.select(inst != 0, inst, dr.reinterpret_array(mi.UInt32, si.shape))
         dr.eval(reg)
         reg = np.asarray(reg, dtype=np.int64)
         ok = reg < self.reg_to_object.size
