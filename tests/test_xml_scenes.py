@@ -244,6 +244,13 @@ def test_defines_change_the_scene_and_the_cache_key(tmp_path):
     k1 = R.reference_key(str(p), quality="ci")
     k2 = R.reference_key(str(p), quality="ci", defines={"r": "2"})
     assert k1 != k2 and k2["defines"] == {"r": "2"}
+    # An included file is part of the key by content.
+    (tmp_path / "part.xml").write_text("<scene version='3.0.0'><shape type='sphere'/></scene>")
+    q = tmp_path / "inc.xml"
+    q.write_text(p.read_text().replace("</scene>", "<include filename='part.xml'/></scene>"))
+    k3 = R.reference_key(str(q), quality="ci")
+    (tmp_path / "part.xml").write_text("<scene version='3.0.0'><shape type='sphere'/> </scene>")
+    assert R.reference_key(str(q), quality="ci")["xml_files"] != k3["xml_files"]
     assert parse_defines(["b=2", "a=x=y"]) == {"a": "x=y", "b": "2"}
     with pytest.raises(SceneError, match="key=value"):
         parse_defines(["nokey"])

@@ -366,8 +366,8 @@ def reference_key(scene, *, quality="default", spp=None, seed=0, work_shape=None
     if desc.xml_path is not None:
         key["xml_sha256"] = hashlib.sha256(Path(desc.xml_path).read_bytes()).hexdigest()
         opts = desc.xml_options or {}
-        # Included files, the -D style defines and the sensor all change the image.
-        key["xml_files"] = opts.get("files", {})
+        # Included files (by content, so a moved folder keeps its cache), the defines and the sensor.
+        key["xml_files"] = list(opts.get("files", {}).values())
         key["defines"] = opts.get("defines", {})
         key["sensor"] = int(opts.get("sensor", 0))
     return key
