@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -9,7 +10,7 @@ from oracle.errors import ConfigError
 
 from .tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
 
-__all__ = ["default_prefix", "describe", "preview_prefix", "write_previews"]
+__all__ = ["agreement_lines", "default_prefix", "describe", "preview_prefix", "write_previews"]
 
 
 def default_prefix(path):
@@ -60,6 +61,7 @@ def describe(info, ref):
     out.append(line)
     layers = {"ids": ref.ids, "lines": ref.lines, "depth": ref.depth, "normal": ref.normal, "halves": ref.halves}
     out.append("  layers      " + ", ".join(f"{k}: {'yes' if v is not None else 'no'}" for k, v in layers.items()))
+    out.extend(f"  {line}" for line in agreement_lines(ref.meta or {}))
     if info["metadata"]:
         out.append("  metadata    " + ", ".join(f"{k}={v}" for k, v in sorted(info["metadata"].items())))
     return out
@@ -102,3 +104,23 @@ def write_previews(ref, prefix, *, exposure=None):
         _write_png(target, image)
         written.append(target)
     return written, exposure
+
+
+def agreement_lines(meta):
+    """The agreement figures and notes of an XML scene's reference, as printable lines (none for built-ins)."""
+    out = []
+    if "id_agreement" in meta:
+        out.append(f"ids         pyrender equals the ray tracer on {100 * float(meta['id_agreement']):.2f}% of pixels")
+    if "lines_on_discontinuity" in meta:
+        out.append(f"lines       {100 * float(meta['lines_on_discontinuity']):.2f}% of line pixels on a ray-traced "
+                   f"id/depth discontinuity ({100 * float(meta['lines_on_discontinuity_or_crease']):.2f}% "
+                   "counting creases)")
+    notes = meta.get("notes", [])
+    if isinstance(notes, str):
+        try:
+            notes = json.loads(notes)
+        except ValueError:
+            notes = [notes]
+    for note in notes if isinstance(notes, list) else [notes]:
+        out.append(f"note        {note}")
+    return out

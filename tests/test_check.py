@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from bench import check, cli
-from oracle.errors import ConfigError
 from bench.results import COLUMNS, append_rows
+from oracle.errors import ConfigError
 
 # Hand-made rows with known means: two seeds per (sampler, checkpoint).
 VALUES = {  # sampler -> checkpoint -> (rel_l1 of seed 0, seed 1), psnr of both
