@@ -40,9 +40,31 @@ PAPER_SAMPLERS = ("dcm", "painter", "adaptive", "stratified", "random")
 _PART = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_\-]*)\s*(?:\[(.*)\])?\s*$")
 
 
+# The toolkit's own plugins, as declared in pyproject.toml. Used in addition to the installed entry
+# points, so a source tree that adds a sampler is complete before its distribution is reinstalled.
+BUILTIN = {
+    SAMPLER_GROUP: {
+        "random": "oracle.random_sampler:RandomSampler",
+        "dcm": "dcm.sampler:DCMSampler",
+        "dcm-paper": "dcm.sampler:DCMPaperSampler",
+        "painter": "baselines.painter:PainterSampler",
+        "adaptive": "baselines.adaptive:AdaptiveSampler",
+        "stratified": "baselines.stratified:StratifiedSampler",
+    },
+    RECONSTRUCTOR_GROUP: {
+        "nearest": "oracle.reconstruct:NearestReconstructor",
+        "linear": "oracle.reconstruct:LinearReconstructor",
+        "biharmonic": "baselines.reconstructors:BiharmonicReconstructor",
+        "fsr": "baselines.reconstructors:FSRReconstructor",
+    },
+}
+
+
 @functools.lru_cache(maxsize=None)
 def _entry_points(group):
-    return {ep.name: ep for ep in metadata.entry_points(group=group)}
+    eps = {name: metadata.EntryPoint(name, value, group) for name, value in BUILTIN.get(group, {}).items()}
+    eps.update({ep.name: ep for ep in metadata.entry_points(group=group)})
+    return eps
 
 
 def sampler_names():

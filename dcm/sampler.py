@@ -39,7 +39,7 @@ from .contour import LUMA
 from .elements import EDGE, LAZY, SMOOTH
 from .tests_simplicity import tangent_difference
 
-__all__ = ["DCMSampler"]
+__all__ = ["DCMSampler", "DCMPaperSampler"]
 
 
 class DCMSampler(Sampler):
@@ -742,3 +742,25 @@ class DCMSampler(Sampler):
             return
         # levels before the current one are complete; the last complete one covers everything below it
         self._paint_levels(img, self._tree[max(self._tree_cur - 1, 0) : self._tree_cur + 1])
+
+
+class DCMPaperSampler(DCMSampler):
+    """The paper's DCM procedure exactly: its tests, a plain level order, ``quads='cross'``, no noise guard.
+
+    The same schedule as :class:`DCMSampler` with every departure from the
+    paper switched off by default: ``noise_k=0`` (Section 4.2's contrast
+    and Section 4.3's zero-order test as written), ``order='random',
+    chunks=1`` (each spacing of Fig. 9 over all edge blocks of a level
+    before the next), ``quads='cross'`` (a complex block's quads wait for
+    the next iteration), and none of the small-feature or dark-block
+    mechanisms. Every parameter can still be set, as for ``dcm``.
+    """
+
+    name = "dcm-paper"
+    params = {
+        **DCMSampler.params,
+        "noise_k": Param(0.0, number(min=0)),
+        "order": Param("random", choice("contrast", "random")),
+        "chunks": Param(1, integer(min=1)),
+        "quads": Param("cross", choice("full", "cross")),
+    }
