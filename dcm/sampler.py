@@ -80,6 +80,21 @@ class DCMSampler(Sampler):
         test), and a lazily evaluated corner deviates only if it also
         differs from the prediction by that much. 0, or an oracle without a
         noise estimate, gives the paper's tests exactly.
+    abs_tc : float
+        Dark-block floor (not in the paper): a block is an edge block by
+        contrast only if its corner luminance range also exceeds ``abs_tc``
+        times the image's mean luminance (the mean of the subdivision's
+        corners). Mitchell's contrast is a ratio, so without it dark, noisy
+        or textured blocks that hold little of the linear error take the
+        budget; the noise guard does this where the oracle reports noise. 0
+        gives the paper's test.
+    probe : bool or None
+        Centre probes of smooth elementary blocks (see :meth:`_probe`; not in
+        the paper): None = only when there is no visible-line buffer, which
+        is what marks features smaller than a block in the paper.
+    probe_lum : float
+        Probe only blocks whose corner luminance is at least this times the
+        image mean.
     order : {'contrast', 'random'}
         Order of edge blocks within an iteration (the paper does not say):
         by decreasing luminance range of their evaluated boundary pixels,
@@ -129,6 +144,9 @@ class DCMSampler(Sampler):
         "order": Param("contrast", choice("contrast", "random")),
         "chunks": Param(4, integer(min=1)),
         "quads": Param("full", choice("full", "cross")),
+        "abs_tc": Param(0.03, number(min=0)),
+        "probe": Param(None, optional_flag()),
+        "probe_lum": Param(2.0, number(min=0)),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -173,6 +191,7 @@ class DCMSampler(Sampler):
         # luminance standard error of evaluated pixels, 0 where unknown (exact)
         self._sig = np.zeros((H, W), np.float32)
         self._noise_k = float(cfg["noise_k"])
+        self._abs_floor = 0.0  # set from the corner grid at the end of the subdivision
         noise = getattr(self.oracle, "noise", None)
         self._noise = noise if callable(noise) and self._noise_k > 0 else None
         self._sat_s2 = np.zeros((H + 1, W + 1), np.float64)
@@ -257,8 +276,50 @@ class DCMSampler(Sampler):
         mn = g.min(axis=0)
         den = mx + mn
         edge = (den > 0) & ((mx - mn) > self.config["tc"] * den)
+        if self._abs_floor > 0:
+            edge &= (mx - mn) > self._abs_floor
         if self._noise is not None:
             edge &= (mx - mn) > self._noise_threshold(lv, idx)
+        return edge
+
+    def _probe(self, lv, edge):
+        """Centre probes of smooth elementary blocks; a block whose centre breaks the contrast test is an edge block.
+
+        Not in the paper, whose corner grid sees nothing smaller than the
+        corner spacing unless a visible line marks it (Section 4.2); on
+        content without lines (photographs, emitters) a lamp or a highlight
+        inside a block is then interpolated away, and in linear error such
+        features dominate. Only blocks whose corner luminance is at least
+        ``probe_lum`` times the image mean are probed, brightest first: the
+        L1 a missed feature costs grows with the block's level. The centre
+        is a corner of the block's quads, so the 4x4 classification reuses it.
+        The test is the classification's own (relative contrast ``tc``, the
+        ``abs_tc`` floor, the noise guard) over the four corners and the centre.
+        """
+        W = self.shape[1]
+        sm = np.nonzero(~edge)[0]
+        if sm.size == 0:
+            return edge
+        g = np.stack([self._luma(lv.r0[sm], lv.c0[sm]), self._luma(lv.r0[sm], lv.c1[sm]),
+                      self._luma(lv.r1[sm], lv.c0[sm]), self._luma(lv.r1[sm], lv.c1[sm])])
+        keep = g.mean(axis=0) >= float(self.config["probe_lum"]) * self._ybar
+        sm, g = sm[keep], g[:, keep]
+        order = np.argsort(-g.mean(axis=0), kind="stable")
+        sm, g = sm[order], g[:, order]
+        rc = (lv.r0[sm].astype(np.int64) + lv.r1[sm]) // 2
+        cc = (lv.c0[sm].astype(np.int64) + lv.c1[sm]) // 2
+        yield self._new(rc * W + cc)
+        self._count(f"probed_{lv.size}", sm.size)
+        g = np.concatenate((g, self._luma(rc, cc)[None, :]))
+        mx = g.max(axis=0)
+        mn = g.min(axis=0)
+        den = mx + mn
+        hit = (den > 0) & ((mx - mn) > self.config["tc"] * den) & ((mx - mn) > self._abs_floor)
+        if self._noise is not None:
+            hit &= (mx - mn) > self._noise_threshold(lv, sm)
+        self._count(f"probe_edge_{lv.size}", hit.sum())
+        edge = edge.copy()
+        edge[sm[hit]] = True
         return edge
 
     def _noise_threshold(self, lv, idx):
@@ -325,6 +386,9 @@ class DCMSampler(Sampler):
             self._tree_cur = li
             yield self._new(corner_flat(lv, order, W))
         self._mark("end_subdivision")
+        # The image's luminance scale, from the corner grid (an unbiased spread of the image).
+        self._ybar = float(self._luma(*np.nonzero(self._mask)).mean())
+        self._abs_floor = float(self.config["abs_tc"]) * self._ybar
 
         # 2. First iteration at the elementary size: every block is in the pool.
         lv = elementary_level(self.shape, b)
@@ -332,6 +396,9 @@ class DCMSampler(Sampler):
         self.stage = f"{b}x{b}_boundaries"
         allb = np.arange(lv.n)
         edge = self._contrast_edges(lv, allb) | self._line_edges(lv, allb)
+        # probes stand in for the visible lines that mark small features (None: only without lines)
+        if self.config["probe"] or (self.config["probe"] is None and not self.use_lines):
+            edge = yield from self._probe(lv, edge)
         lv.kind[edge] = EDGE
         self._count(f"edge_{b}", edge.sum())
         yield from self._boundary(lv, np.nonzero(edge)[0])
@@ -763,4 +830,7 @@ class DCMPaperSampler(DCMSampler):
         "order": Param("random", choice("contrast", "random")),
         "chunks": Param(1, integer(min=1)),
         "quads": Param("cross", choice("full", "cross")),
+        "abs_tc": Param(0.0, number(min=0)),
+        "probe": Param(False, optional_flag()),
+        "probe_lum": Param(2.0, number(min=0)),
     }
