@@ -114,6 +114,7 @@ class AdaptiveSampler(Sampler):
         "tg": Param(0.3, number(positive=True)),
         "tb": Param(0.6, number(positive=True)),
         "ty": Param(0.3, number(positive=True)),
+        "base": Param(4, integer(min=0)),
     }
 
     # -- state ------------------------------------------------------------------------
@@ -153,6 +154,13 @@ class AdaptiveSampler(Sampler):
         score = self._scores(cells)
         area = (cells[:, 1] - cells[:, 0] + 1) * (cells[:, 3] - cells[:, 2] + 1)
         tie = self.rng.random(cells.shape[0])
+        base = int(self.config["base"])
+        if base > 0:
+            # Whitted samples every pixel corner before any test: a cell wider than the base grid is
+            # split whatever its contrast (score 1 + its size), larger first, then by contrast; cells
+            # that fail the test stay ahead of those that pass.
+            big = np.maximum(cells[:, 1] - cells[:, 0], cells[:, 3] - cells[:, 2]) > base
+            score = np.where(big, np.maximum(score, 1.0) + 1.0 + area, score)
         for s, a, t, (r0, r1, c0, c1) in zip(score.tolist(), area.tolist(), tie.tolist(), cells.tolist()):
             heapq.heappush(self._heap, (-s, -a, t, r0, r1, c0, c1))
 
