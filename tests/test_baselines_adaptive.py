@@ -10,6 +10,8 @@ from oracle.core import PixelOracle, Reference
 
 
 def run(ref, n, seed=0, **params):
+    # The contrast test's own behaviour on the 8-pixel grid; the base grid has its own tests below.
+    params.setdefault("base", 0)
     s = AdaptiveSampler(**params).bind(PixelOracle(ref), seed=seed)
     s.run_to(n)
     return s
@@ -116,3 +118,36 @@ def test_spacing_one_is_the_full_grid():
     s = run(ref, 42, spacing=1)
     assert s.finished
     np.testing.assert_array_equal(s.reconstruct(), ref.radiance)
+
+
+def spot_image(H=41, W=57, r=20, c=28):
+    """A flat image with a 2x2 bright spot on the 4-pixel lattice, inside an 8-pixel cell whose corners are flat."""
+    img = np.full((H, W, 3), 0.2, np.float32)
+    img[r : r + 2, c : c + 2] = 50.0
+    return img
+
+
+def test_base_grid_is_sampled_whatever_the_contrast():
+    img = spot_image()
+    ref = Reference(img)
+    H, W = img.shape[:2]
+    s = run(ref, H * W, base=4)
+    mark = s.stage_marks["contrast_done"]
+    s = run(ref, mark, base=4)
+    # Whitted samples every corner of the base grid before the test decides anything.
+    assert s.oracle.mask[grid_mask((H, W), 4)].all()
+    # The spot sits on a base-grid node: found, then bracketed by the contrast test.
+    assert s.oracle.mask[19:23, 27:31].sum() > 4
+    assert np.abs(s.reconstruct() - img).sum() < 0.05 * np.abs(img).sum()
+
+
+def test_without_base_grid_agreeing_corners_hide_the_spot():
+    img = spot_image()
+    ref = Reference(img)
+    H, W = img.shape[:2]
+    s = run(ref, H * W, base=0)
+    mark = s.stage_marks["contrast_done"]
+    assert mark == grid_mask((H, W), 8).sum()
+    s = run(ref, mark, base=0)
+    assert not s.oracle.mask[20:22, 28:30].any()
+

@@ -1,0 +1,98 @@
+"""DCM on content without lines or noise estimates: the dark-block floor, centre probes, and ``dcm-paper``."""
+
+import numpy as np
+
+from bench import registry
+from dcm import DCMSampler
+from dcm.elements import SMOOTH
+from oracle import PixelOracle, Reference
+
+
+def rgb(v):
+    return np.repeat(np.asarray(v, np.float32)[..., None], 3, axis=2)
+
+
+def to_mark(img, mark, **params):
+    s = DCMSampler(**params).bind(PixelOracle(Reference(img)), seed=0)
+    while mark not in s.stage_marks:
+        s.step(1)
+    return s
+
+
+def dark_noisy_image():
+    # bright smooth left third, dark noisy rest: relative corner contrast ~0.3 in the dark,
+    # absolute ranges ~0.002 against an image mean ~0.35
+    H, W = 49, 65
+    v = np.full((H, W), 0.002) * (1 + 0.5 * np.random.default_rng(1).uniform(-1, 1, (H, W)))
+    v[:, :24] = 1.0
+    return rgb(v)
+
+
+def dark_blocks(lv):
+    return lv.c0 >= 32
+
+
+def test_dark_noisy_blocks_stay_smooth():
+    img = dark_noisy_image()
+    s = to_mark(img, "end_8x8_boundaries")
+    paper = to_mark(img, "end_8x8_boundaries", abs_tc=0.0)
+    dark = dark_blocks(s._levels[0])
+    assert (s._levels[0].kind[dark] == SMOOTH).all()
+    # the paper's test alone makes most of them edge blocks, and spends the budget there
+    assert (paper._levels[0].kind[dark] != SMOOTH).mean() > 0.5
+    assert paper.stage_marks["end_8x8_boundaries"] > 2 * s.stage_marks["end_8x8_boundaries"]
+
+
+def spot_image():
+    # dark left part, bright right part, a 3x3 lamp at the centre of the 8x8 block rows 8-16, columns 40-48
+    H, W = 41, 57
+    v = np.full((H, W), 0.05)
+    v[:, 40:] = 1.0
+    v[11:14, 43:46] = 40.0
+    return rgb(v)
+
+
+def test_small_bright_spot_inside_a_block_is_found():
+    img = spot_image()
+    s = to_mark(img, "end_8x8_boundaries")  # no line buffer: probes on
+    off = to_mark(img, "end_8x8_boundaries", probe=False)
+    lv = s._levels[0]
+    blk = np.nonzero((lv.r0 == 8) & (lv.c0 == 40))[0][0]
+    assert lv.kind[blk] != SMOOTH and off._levels[0].kind[blk] == SMOOTH
+    assert s.counts["probe_edge_8"] >= 1
+    spot = (slice(11, 14), slice(43, 46))
+    err_on = np.abs(s.reconstruct() - img)[spot].sum()
+    err_off = np.abs(off.reconstruct() - img)[spot].sum()
+    assert err_off > 100 and err_on < 0.5 * err_off
+
+
+def test_probes_stay_off_with_a_line_buffer():
+    img = spot_image()
+    lines = np.zeros(img.shape[:2], bool)
+    lines[:, 40] = True
+    s = DCMSampler().bind(PixelOracle(Reference(img, lines=lines)), seed=0)
+    s.run_to(img.shape[0] * img.shape[1] // 10)
+    assert "probed_8" not in s.counts
+    s = DCMSampler(probe=True).bind(PixelOracle(Reference(img, lines=lines)), seed=0)
+    s.run_to(img.shape[0] * img.shape[1] // 10)
+    assert s.counts["probed_8"] > 0
+
+
+def test_dcm_paper_is_dcm_with_every_departure_off():
+    paper = registry.make_sampler("dcm-paper")
+    assert paper.name == "dcm-paper"
+    cfg = paper.config
+    assert (cfg["noise_k"], cfg["order"], cfg["chunks"], cfg["quads"], cfg["abs_tc"], cfg["probe"]) == (
+        0.0, "random", 1, "cross", 0.0, False)
+    img = spot_image()
+    n = img.shape[0] * img.shape[1] // 8
+    a = paper.bind(PixelOracle(Reference(img)), seed=3)
+    b = DCMSampler(noise_k=0, order="random", chunks=1, quads="cross", abs_tc=0, probe=False).bind(
+        PixelOracle(Reference(img)), seed=3)
+    a.run_to(n)
+    b.run_to(n)
+    np.testing.assert_array_equal(a.oracle.mask, b.oracle.mask)
+    np.testing.assert_array_equal(a.reconstruct(), b.reconstruct())
+    c = DCMSampler().bind(PixelOracle(Reference(img)), seed=3)
+    c.run_to(n)
+    assert (c.oracle.mask != a.oracle.mask).any()
