@@ -95,6 +95,10 @@ class DCMSampler(Sampler):
     probe_lum : float
         Probe only blocks whose corner luminance is at least this times the
         image mean.
+    dense : float
+        Blocks whose boundary luminance range exceeds ``dense`` times the
+        image mean are evaluated in full after their tests (see
+        :meth:`_dense`; not in the paper); 0 = off.
     order : {'contrast', 'random'}
         Order of edge blocks within an iteration (the paper does not say):
         by decreasing luminance range of their evaluated boundary pixels,
@@ -147,6 +151,7 @@ class DCMSampler(Sampler):
         "abs_tc": Param(0.03, number(min=0)),
         "probe": Param(None, optional_flag()),
         "probe_lum": Param(2.0, number(min=0)),
+        "dense": Param(10.0, number(min=0)),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -564,6 +569,7 @@ class DCMSampler(Sampler):
                 yield from self._simplicity(lv, idx, first=True, cross=None if last else sp)
                 tested = True
                 # a level's complex flags start False and complex blocks leave idx below, so these are new
+                yield from self._dense(lv, idx)
                 yield self._new(self._quad_boundaries(lv, idx[lv.complex[idx]]))
                 if not last:
                     idx = idx[~lv.complex[idx]]
@@ -574,6 +580,33 @@ class DCMSampler(Sampler):
             if last:
                 break
             sp //= 2
+
+    def _dense(self, lv, idx):
+        """Every pixel of tested edge blocks ``idx`` whose boundary luminance range exceeds ``dense`` times the image mean.
+
+        Not in the paper. A lamp, a flame or a highlight a few pixels wide
+        holds much of the image's linear error, and its block's quads wait
+        for the whole level to finish before they are refined; such a block
+        is evaluated in full right after its simplicity tests, strongest
+        first. 0 turns it off.
+        """
+        k = float(self.config["dense"])
+        if k <= 0 or idx.size == 0:
+            return
+        rng_ = np.empty(idx.size)
+        boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
+        sel = rng_ > k * self._ybar
+        idx, rng_ = idx[sel], rng_[sel]
+        if idx.size == 0:
+            return
+        idx = idx[np.argsort(-rng_, kind="stable")]
+        W = self.shape[1]
+        parts = []
+        for i in idx.tolist():
+            rr, cc = np.mgrid[lv.r0[i] : lv.r1[i] + 1, lv.c0[i] : lv.c1[i] + 1]
+            parts.append((rr * W + cc).ravel())
+        self._count(f"dense_{lv.size}", idx.size)
+        yield self._new(np.concatenate(parts).astype(np.int64))
 
     def _quad_boundaries(self, lv, idx):
         """Flat indices of the boundaries of the quads of complex blocks ``idx`` at spacing 1 (``quads='full'``).
@@ -833,4 +866,5 @@ class DCMPaperSampler(DCMSampler):
         "abs_tc": Param(0.0, number(min=0)),
         "probe": Param(False, optional_flag()),
         "probe_lum": Param(2.0, number(min=0)),
+        "dense": Param(0.0, number(min=0)),
     }
