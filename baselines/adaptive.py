@@ -16,6 +16,15 @@ images at low sampling densities", SIGGRAPH 87):
   (``contrast='luminance'``). Contrast is a ratio, so it is the same on
   linear radiance in any units. Subdividing evaluates the edge midpoints and
   the centre; pixels shared with a neighbour are evaluated once.
+- Base grid: Whitted traces every pixel corner and Mitchell a base pattern
+  of about one sample per pixel before either tests anything, so a cell
+  wider than ``base`` work pixels (default 4, the power of two nearest one
+  output pixel of 3) is subdivided whatever its contrast, largest first
+  and ahead of any cell that fails the test. Below the base grid a cell
+  whose four corners agree is not subdivided by the test: a feature
+  smaller than a base cell that no corner hits is missed, by design
+  (Whitted's remedy, bounding spheres around small objects, needs the scene
+  geometry). ``base=0`` is the test alone on the ``spacing`` grid.
 - Progressive order: the cell with the highest contrast (the largest ratio
   to its threshold) is subdivided first; ties go to the larger cell, then a
   seeded random draw. Cells are taken from the priority queue 64 at a time so

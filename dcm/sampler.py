@@ -601,12 +601,14 @@ class DCMSampler(Sampler):
             return
         idx = idx[np.argsort(-rng_, kind="stable")]
         W = self.shape[1]
-        parts = []
-        for i in idx.tolist():
-            rr, cc = np.mgrid[lv.r0[i] : lv.r1[i] + 1, lv.c0[i] : lv.c1[i] + 1]
-            parts.append((rr * W + cc).ravel())
+        h = (lv.r1[idx] - lv.r0[idx] + 1).astype(np.int64)
+        w = (lv.c1[idx] - lv.c0[idx] + 1).astype(np.int64)
+        n = h * w
+        blk = np.repeat(np.arange(idx.size), n)
+        off = np.arange(blk.size) - np.repeat(np.cumsum(n) - n, n)
+        dr, dc = np.divmod(off, w[blk])
         self._count(f"dense_{lv.size}", idx.size)
-        yield self._new(np.concatenate(parts).astype(np.int64))
+        yield self._new((lv.r0[idx][blk] + dr) * W + lv.c0[idx][blk] + dc)
 
     def _quad_boundaries(self, lv, idx):
         """Flat indices of the boundaries of the quads of complex blocks ``idx`` at spacing 1 (``quads='full'``).
