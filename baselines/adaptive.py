@@ -25,12 +25,15 @@ images at low sampling densities", SIGGRAPH 87):
   smaller than a base cell that no corner hits is missed, by design
   (Whitted's remedy, bounding spheres around small objects, needs the scene
   geometry). ``base=0`` is the test alone on the ``spacing`` grid.
-- Progressive order: the cell with the highest contrast (the largest ratio
+- Progressive order (``order='contrast'``): the cell with the highest contrast (the largest ratio
   to its threshold) is subdivided first; ties go to the larger cell, then a
   seeded random draw. Cells are taken from the priority queue 64 at a time so
   evaluation is batched (a batch never mixes cells that fail the test with
   cells that pass it); a batch cut short by the budget is finished first on
   the next step, so any step schedule gives the same pixel order.
+- ``order='size'``: larger cells first, by contrast within a size (failing
+  cells still before passing ones), a breadth-first Whitted; neither is
+  Whitted's own scanline recursion, which is not progressive.
 - Whitted stops when every cell passes the test or reaches pixel size
   (recorded as ``stage_marks['contrast_done']``). To reach 100 % the sampler
   then keeps subdividing the remaining cells in the same contrast order down
@@ -124,6 +127,7 @@ class AdaptiveSampler(Sampler):
         "tb": Param(0.6, number(positive=True)),
         "ty": Param(0.3, number(positive=True)),
         "base": Param(4, integer(min=0)),
+        "order": Param("contrast", choice("contrast", "size")),
     }
 
     # -- state ------------------------------------------------------------------------
@@ -170,6 +174,13 @@ class AdaptiveSampler(Sampler):
             # that fail the test stay ahead of those that pass.
             big = np.maximum(cells[:, 1] - cells[:, 0], cells[:, 3] - cells[:, 2]) > base
             score = np.where(big, np.maximum(score, 1.0) + 1.0 + area, score)
+        if self.config["order"] == "size":
+            # Larger cells first, by contrast within a size: failing cells (key in (1, 2]) before
+            # passing ones (key in [0, 1]), so the stage mark stays exact.
+            amax = float((int(self.config["spacing"]) + 1) ** 2 + 2)
+            fail = score > 1.0
+            score = np.where(fail, 1.0 + (area + np.minimum(score, 4.0) / 4.0) / amax,
+                             (area + np.minimum(score, 1.0)) / amax)
         for s, a, t, (r0, r1, c0, c1) in zip(score.tolist(), area.tolist(), tie.tolist(), cells.tolist()):
             heapq.heappush(self._heap, (-s, -a, t, r0, r1, c0, c1))
 
