@@ -151,3 +151,21 @@ def test_without_base_grid_agreeing_corners_hide_the_spot():
     s = run(ref, mark, base=0)
     assert not s.oracle.mask[20:22, 28:30].any()
 
+
+
+def test_size_order_splits_every_large_failing_cell_before_any_smaller_one():
+    H, W = 561, 48  # 70 cells along each edge: more than one batch of 64
+    img = np.full((H, W, 3), 0.5, np.float32)
+    img[:, 12:] = 2.0  # strong edge in the cells of columns 8-16
+    img[:, 36:] = 0.9  # weaker edge (still failing) in the cells of columns 32-40
+
+    def odd_strong_cols_when_weak_band_starts(order):
+        s = AdaptiveSampler(base=0, order=order).bind(PixelOracle(Reference(img)), seed=0)
+        grid = grid_mask((H, W), 8).sum()
+        s.run_to(grid)
+        while not s.oracle.mask[:, 33:40].any():
+            s.step(20)
+        return s.oracle.mask[:, 9:16:2].any()
+
+    assert odd_strong_cols_when_weak_band_starts("contrast")  # the strong edge drilled to pixels first
+    assert not odd_strong_cols_when_weak_band_starts("size")
