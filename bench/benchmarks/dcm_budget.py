@@ -25,7 +25,7 @@ from oracle import PixelOracle
 
 
 def budget_table(ref, spec="dcm", pct=6.0, seed=0):
-    """Rows ``(label, edge share, budget share, L1 share)`` and the output image's rel L1."""
+    """Rows ``(label, edge share, budget share, L1 share)``, the output image's rel L1 and the sampler's counts."""
     oracle = PixelOracle(ref)
     s = make_sampler(spec)
     s.bind(oracle, seed=seed)
@@ -51,7 +51,7 @@ def budget_table(ref, spec="dcm", pct=6.0, seed=0):
         rows.append((label, stats[m, 3].mean(), stats[m, 1].sum() / used, stats[m, 2].sum() / tot))
     m = stats[:, 3] == 0
     rows.append(("smooth blocks", m.mean(), stats[m, 1].sum() / used, stats[m, 2].sum() / tot))
-    return rows, rel
+    return rows, rel, dict(s.counts)
 
 
 def main(argv=None):
@@ -61,11 +61,13 @@ def main(argv=None):
     ap.add_argument("--pct", type=float, default=6.0)
     a = ap.parse_args(argv)
     ref = load_reference(scene_source(a.scene), progress=False)[0]
-    rows, rel = budget_table(ref, a.sampler, a.pct)
+    rows, rel, counts = budget_table(ref, a.sampler, a.pct)
     print(f"{a.scene} {a.sampler} at {a.pct}%: rel L1 {rel:.4f}")
     print(f"{'8x8 blocks':<18} {'edge':>6} {'budget':>7} {'L1':>7}")
     for label, e, b, l1 in rows:
         print(f"{label:<18} {e:>6.2f} {b:>7.3f} {l1:>7.3f}")
+    keys = ("edge_", "probed_", "probe_edge_", "dense_", "complex_")
+    print("counts:", ", ".join(f"{k}={v}" for k, v in counts.items() if k.startswith(keys)))
 
 
 if __name__ == "__main__":
