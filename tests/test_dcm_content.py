@@ -96,3 +96,25 @@ def test_dcm_paper_is_dcm_with_every_departure_off():
     c = DCMSampler().bind(PixelOracle(Reference(img)), seed=3)
     c.run_to(n)
     assert (c.oracle.mask != a.oracle.mask).any()
+
+
+def lamp_on_a_corner():
+    # a 3x3 lamp centred on the corner (16, 16) shared by four 8x8 blocks, on a flat dim wall
+    v = np.full((41, 49), 0.2)
+    v[15:18, 15:18] = 100.0
+    return rgb(v)
+
+
+def test_blocks_around_a_lamp_are_evaluated_in_full():
+    img = lamp_on_a_corner()
+    s = to_mark(img, "end_8x8_boundaries")
+    off = to_mark(img, "end_8x8_boundaries", dense=0)
+    assert s.counts["dense_8"] == 4 and "dense_8" not in off.counts
+    assert s.oracle.mask[8:25, 8:25].all()
+    assert not off.oracle.mask[8:25, 8:25].all()
+    np.testing.assert_array_equal(s.reconstruct()[8:25, 8:25], img[8:25, 8:25])
+    # a dim edge of the same image is not dense: only the lamp's blocks are
+    img2 = img.copy()
+    img2[:, 40:] = 0.6
+    s2 = to_mark(img2, "end_8x8_boundaries")
+    assert s2.counts["dense_8"] == 4
