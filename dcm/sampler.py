@@ -303,7 +303,7 @@ class DCMSampler(Sampler):
         """
         W = self.shape[1]
         sm = np.nonzero(~edge)[0]
-        if sm.size == 0:
+        if sm.size == 0 or self._ybar <= 0:  # a black corner grid gives no level to probe against
             return edge
         g = np.stack([self._luma(lv.r0[sm], lv.c0[sm]), self._luma(lv.r0[sm], lv.c1[sm]),
                       self._luma(lv.r1[sm], lv.c0[sm]), self._luma(lv.r1[sm], lv.c1[sm])])
