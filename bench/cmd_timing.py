@@ -31,6 +31,10 @@ def register(subparsers):
     t.add_argument("--stage", default="end_4x4_blocks", metavar="MARK",
                    help="DCM stage mark where the clock stops (default end_4x4_blocks)")
     t.add_argument("--sampler", default="dcm", metavar="SPEC", help="DCM spec, e.g. dcm[tc=0.1] (default dcm)")
+    t.add_argument("--peer", default=None, metavar="SPEC",
+                   help="adaptive-spp spec timed up to DCM's error beside uniform spp (default "
+                        "adaptive-spp[min_passes=4] in passes of 16 spp)")
+    t.add_argument("--no-peers", action="store_true", help="skip the uniform and adaptive-spp time-to-error runs")
     t.add_argument("-o", "--output", metavar="DIR", help=f"output folder (default {DEFAULT_TIMING_OUTPUT})")
     t.set_defaults(func=timing_command)
 
@@ -82,12 +86,17 @@ def timing_command(args):
     spp = None if args.spp is None else positive_int(args.spp, "--spp")
     seed = nonnegative_int(args.seed, "--seed")
     registry.parse_spec(args.sampler)
+    from .timing_peers import DEFAULT_PEER
+
+    peer = args.peer or DEFAULT_PEER
+    if registry.parse_spec(peer).sampler != "adaptive-spp":
+        raise ValueError(f"--peer: expected an adaptive-spp spec, got {peer!r}")
     scenes = [_scene_arg(s, args.quality) for s in (args.scene or ["office", "museum"])]
     out = Path(args.output) if args.output else DEFAULT_TIMING_OUTPUT
     results = []
     for scene in scenes:
         results.append(time_scene(scene, quality=args.quality, spp=spp, seed=seed, stage=args.stage,
-                                  sampler=args.sampler, progress=True))
+                                  sampler=args.sampler, peers=not args.no_peers, peer=peer, progress=True))
         # Written after every scene, so an interrupted run keeps what it measured.
         paths = write_timing(results, out, command=shlex.join(["dcm-bench", *sys.argv[1:]]))
     print(f"{'scene':<10} {'full_s':>8} {'dcm_s':>8} {'ratio':>7} {'pixels':>7} {'rel_l1':>8}  target "
@@ -99,6 +108,15 @@ def timing_command(args):
         frac = f"1/{1 / r['ratio']:.1f}" if r["ratio"] > 0 else "-"
         print(f"{r['scene']:<10} {r['full_s']:8.2f} {r['dcm_s']:8.2f} {r['ratio']:7.3f} {r['evaluated_pct']:6.1f}% "
               f"{r['rel_l1']:8.4f}  {mark}  ({frac}; load average {r['load_before']:.1f})")
+    if not args.no_peers:
+        print(f"time to reach DCM's rel L1: {'scene':<10} {'dcm_s':>8} {'uniform_s':>10} {'spp':>5} "
+              f"{'adaptive_s':>11} {'mean spp':>8}")
+        for r in results:
+            u = f"{r['uniform_s']:10.2f}" + ("" if r["uniform_reached"] else "+")
+            a = f"{r['adaptive_s']:11.2f}" + ("" if r["adaptive_reached"] else "+")
+            print(f"{'':27}{r['scene']:<10} {r['dcm_s']:8.2f} {u} {r['uniform_spp']:5d} {a} "
+                  f"{r['adaptive_mean_spp']:8.1f}")
+        print("(+: the target was not reached; the time is that of the whole run)")
     for p in paths:
         print(p)
     return 0
@@ -150,7 +168,8 @@ def equal_cost_command(args):
     for metric in ("rel_l1", "relmse", "flip"):
         for line in summarize(rows, metric=metric):
             print(f"{metric} at {line['n_samples']} samples: {line['allpixel_spec']} {line['allpixel']:.4f}, "
-                  f"best relocation {line['best']} {line['best_value']:.4f}: {words[line['verdict']]}")
+                  f"best relocation {line['best']} {line['best_value']:.4f}: {words[line['verdict']]}"
+                  + (f"; {line['peer']} {line['peer_value']:.4f}" if line["peer"] else ""))
     for p in equal_cost_figures(out) + plots.plot_run(out, x="n_samples", log=True,
                                                       metrics=["rel_l1", "rel_l2", "relmse", "flip"]):
         print(p)

@@ -9,7 +9,11 @@ spends samples of one :class:`~oracle.noisy.NoisyStack` (K passes of n spp):
   whole-pass budget k;
 - a sampler spec such as ``dcm[confidence=8]`` or ``stratified[confidence=auto]``
   runs on a :class:`~oracle.noisy.NoisyStackOracle` and is stopped when its
-  spent samples reach each budget.
+  spent samples reach each budget;
+- ``adaptive-spp`` (:mod:`baselines.adaptive_spp`) is the production peer:
+  every pixel, passes added where its half-buffer error is high (Cycles,
+  Mitsuba PR #1731). It is not relocation, so :func:`summarize` reports it
+  apart from the relocation contestants.
 
 Budgets are given in *passes*: budget ``b`` is ``b * n * H * W`` samples, the
 cost of ``allpixel[c=b]``. All images are scored with :mod:`bench.metrics` on
@@ -70,15 +74,17 @@ __all__ = [
 ]
 
 ALLPIXEL = "allpixel"
+# Renderer-side peers: every pixel rendered, not relocation (summarize() keeps them apart).
+PEERS = ("adaptive-spp",)
 _DEFAULT_SCALE = 3
 
 
 def default_samplers(passes):
-    """The relocation contestants: DCM and stratified at full confidence K and with the stopping rule."""
+    """The contestants: DCM and stratified at full confidence K and with the stopping rule, and adaptive-spp."""
     K = int(passes)
     out = [f"dcm[confidence={K}]", f"stratified[confidence={K}]"]
     if K >= 2:
-        out += ["dcm[confidence=auto]", "stratified[confidence=auto]"]
+        out += ["dcm[confidence=auto]", "stratified[confidence=auto]", "adaptive-spp"]
     return out
 
 
@@ -289,13 +295,16 @@ def _sampler_rows(stack, spec, seed, ctx):
         sampler_s = time.perf_counter() - t_start - oracle.time_s
         for b in ctx["budgets"]:
             target = int(round(b * n * H * W))
+            # Samplers that spend passes on pixels they already have (adaptive-spp) read it as their limit.
+            oracle.sample_budget = target
             o0, t0 = oracle.time_s, time.perf_counter()
             idle = 0
             while not sampler.finished:
                 k = (target - oracle.n_samples) // bound
                 if k <= 0:
                     break
-                if sampler.step(k) == 0:
+                spent_before = oracle.n_samples
+                if sampler.step(k) == 0 and oracle.n_samples == spent_before:
                     idle += 1
                     if idle >= 8:
                         break
@@ -584,6 +593,8 @@ def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
         (its error), ``best`` (the best relocation contestant at that budget,
         mean over seeds), ``best_value``, ``verdict`` (``"relocation"``,
         ``"all-pixel"`` or ``"tie"``) and ``wins`` (verdict is relocation).
+        ``peer`` and ``peer_value``: the best of :data:`PEERS` (adaptive-spp)
+        at that budget, or None and NaN; it is not a relocation contestant.
     """
     ok = [r for r in rows if r.get("status") == "ok"]
     out = []
@@ -597,7 +608,13 @@ def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
                 continue
             means.setdefault(q["sampler"], []).append(float(q[metric]))
         best, best_v = None, math.nan
+        peer, peer_v = None, math.nan
         for name, vals in means.items():
+            if str(name).split("[")[0] in PEERS:
+                v = float(np.mean(vals))
+                if peer is None or v < peer_v:
+                    peer, peer_v = name, v
+                continue
             v = float(np.mean(vals))
             if best is None or v < best_v:
                 best, best_v = name, v
@@ -610,5 +627,5 @@ def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
             verdict = "relocation" if best_v < ref_v else "all-pixel"
         out.append({"budget_pct": pct, "n_samples": int(float(r["n_samples"])), "allpixel_spec": r["sampler"],
                     "allpixel": ref_v, "best": best, "best_value": best_v, "verdict": verdict,
-                    "wins": verdict == "relocation"})
+                    "wins": verdict == "relocation", "peer": peer, "peer_value": peer_v})
     return sorted(out, key=lambda d: d["budget_pct"])

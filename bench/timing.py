@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .timing_peers import DEFAULT_PEER, DEFAULT_UNIT_SPP, PEER_FIELDS
+
 __all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "run_to_stage", "time_scene", "time_scenes",
            "write_timing"]
 
@@ -53,7 +55,7 @@ FIELDS = (
     "stage", "reached", "evaluated_pct", "n_evaluated", "n_samples", "full_samples", "sampler_s", "oracle_s",
     "reconstruct_s", "lines_s", "warmup_s", "oracle_samples_per_s", "full_samples_per_s", "load_before",
     "load_after", "variant", "integrator", "seed",
-)
+) + PEER_FIELDS
 
 
 class StopAtMark(Exception):
@@ -183,7 +185,8 @@ def _chunks(spp, chunk_spp):
 
 
 def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, stage="end_4x4_blocks",
-               sampler="dcm", chunk_spp=64, progress=False):
+               sampler="dcm", chunk_spp=64, peers=True, peer=DEFAULT_PEER, peer_unit_spp=DEFAULT_UNIT_SPP,
+               progress=False):
     """Time a full render and DCM up to ``stage`` on one scene, with the live oracle.
 
     Parameters
@@ -206,6 +209,13 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     chunk_spp : int
         Most spp of one ``mi.render`` pass of the full render (passes are
         powers of four, as the reference renderer's).
+    peers : bool
+        Also time uniform spp and ``peer`` up to DCM's error
+        (:mod:`bench.timing_peers`); their fields are NaN otherwise.
+    peer : str
+        The ``adaptive-spp`` spec of the adaptive peer.
+    peer_unit_spp : int
+        Samples of one pass of the adaptive peer.
     progress : bool
         One line per step on stderr.
 
@@ -281,6 +291,16 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     err = rel_l1(full_out, output_image(work, scale=scale))
     floor = _floor(scene, quality, work_shape, spp, full_out, scale)
     ratio = dcm_s / full_s if full_s > 0 else math.nan
+    peer_result = {k: math.nan for k in PEER_FIELDS}
+    if peers:
+        from .timing_peers import adaptive_time_to_reach, uniform_time_to_reach
+
+        say(f"{desc.name}: uniform spp and {peer} up to DCM's rel L1 {err:.4f}")
+        peer_result.update(uniform_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
+                                                 scale=scale, chunk_spp=chunk_spp, say=say))
+        peer_result.update(adaptive_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
+                                                  scale=scale, spec=peer, unit_spp=peer_unit_spp, lines=lines,
+                                                  say=say))
     result = {
         "scene": desc.name,
         "quality": quality if work_shape is None else f"{quality} (custom)",
@@ -311,6 +331,7 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
         "variant": mi.variant(),
         "integrator": str(desc.integrator if desc.xml_path is None else "xml"),
         "seed": int(seed),
+        **peer_result,
     }
     say(f"{desc.name}: full {full_s:.2f} s, DCM {dcm_s:.2f} s at {result['evaluated_pct']:.1f}% "
         f"(ratio {ratio:.3f}), rel L1 {err:.4f}")

@@ -69,6 +69,11 @@ def test_cli_timing_runs_mitsuba_and_writes_every_field(tmp_path, capsys):
     assert 0 < r["n_evaluated"] < 96 * 144 and r["n_samples"] == 4 * r["n_evaluated"]
     assert r["full_s"] > 0 and r["dcm_s"] > 0 and r["ratio"] == pytest.approx(r["dcm_s"] / r["full_s"])
     assert 0 < r["rel_l1"] < 1
+    # The peers ran against the same full render: uniform spp and adaptive-spp, never past its spp.
+    assert 0 < r["uniform_spp"] <= 4 and r["uniform_s"] > 0 and isinstance(r["uniform_reached"], bool)
+    assert r["adaptive_spec"].startswith("adaptive-spp[") and r["adaptive_s"] > 0
+    assert r["adaptive_samples"] <= 4 * 96 * 144 and r["adaptive_reached"] == (r["adaptive_rel_l1"] <= r["rel_l1"])
+    assert "time to reach DCM's rel L1" in text
     with open(out / "timing.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert tuple(rows[0]) == timing.FIELDS and rows[0]["scene"] == "cornell"
@@ -80,6 +85,8 @@ def test_cli_timing_runs_mitsuba_and_writes_every_field(tmp_path, capsys):
     (["--scene", "nosuch"], "unknown scene 'nosuch'"),
     (["--sampler", "dcm[nope=1]"], "unknown parameter(s) nope"),
     (["--quality", "huge"], "quality must be one of"),
+    (["--peer", "dcm"], "--peer: expected an adaptive-spp spec"),
+    (["--peer", "adaptive-spp[nope=1]"], "unknown parameter(s) nope"),
 ])
 def test_cli_timing_bad_input_is_one_line(argv, match, tmp_path, capsys):
     rc = main(["timing", "--quality", "ci", "--scene", "cornell", *argv, "-o", str(tmp_path / "t")])
