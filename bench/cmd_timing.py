@@ -170,6 +170,10 @@ def equal_cost_command(args):
             print(f"{metric} at {line['n_samples']} samples: {line['allpixel_spec']} {line['allpixel']:.4f}, "
                   f"best relocation {line['best']} {line['best_value']:.4f}: {words[line['verdict']]}"
                   + (f"; {line['peer']} {line['peer_value']:.4f}" if line["peer"] else ""))
+    from .equal_cost_table import write_tables
+
+    write_tables(out)
+    print(out / "equal_cost_tables.md")
     for p in equal_cost_figures(out) + plots.plot_run(out, x="n_samples", log=True,
                                                       metrics=["rel_l1", "rel_l2", "relmse", "flip"]):
         print(p)

@@ -170,3 +170,32 @@ def test_converged_oracle_evaluates_every_pixel_once():
     s.run_to(ref.shape[0] * ref.shape[1])
     assert s.finished
     np.testing.assert_array_equal(s.reconstruct(), ref.radiance)
+
+
+# -- on the live Mitsuba oracle ----------------------------------------------------------------------------
+def test_runs_on_the_live_oracle_and_stops_the_black_background_first():
+    mi = pytest.importorskip("mitsuba")
+    from oracle.rendering.live import LiveMitsubaOracle
+    from oracle.rendering.variant import variant
+    from test_live import box_scene
+
+    variant()
+    scene = mi.load_dict(box_scene(), optimize=False)
+    oracle = LiveMitsubaOracle(scene, spp=4, seed=1, ids=False)
+    s = registry.make_sampler("adaptive-spp[max_passes=8,dilation=0,threshold=0.05]").bind(oracle, seed=0)
+    while not s.finished:
+        before = oracle.n_samples
+        s.step(oracle.n_pixels)
+        if oracle.n_samples == before:
+            break
+    passes = s.passes
+    # Cost is counted in the live oracle's samples: 4 per pass, every pass accounted for.
+    assert oracle.n_samples == 4 * passes.sum()
+    assert passes.min() >= 2 and passes.max() <= 8
+    H, W = passes.shape
+    rows, cols = np.divmod(np.arange(H * W), W)
+    img = s.reconstruct().reshape(-1, 3)
+    black = (img.sum(axis=1) == 0).reshape(H, W)
+    # Rays that miss return exactly zero: no variance, error 0, so they stop at the first check.
+    assert black.any() and (passes[black] == 2).all()
+    assert passes[~black].mean() > 2.5
