@@ -1,4 +1,4 @@
-"""``adaptive-spp``: adaptive samples per pixel as today's production renderers do it (Blender Cycles, Mitsuba 3 PR #1731).
+"""``adaptive-spp``: adaptive samples per pixel as production renderers do it (Cycles, Mitsuba 3 PR #1731).
 
 This is the peer a renderer's user picks instead of confidence relocation
 (Guo 1998, Section 5): every pixel is rendered, and passes go to the pixels

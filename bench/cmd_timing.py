@@ -19,7 +19,8 @@ def register(subparsers):
             "For each scene, in one process: time a full Mitsuba render at the reference spp, then DCM on the "
             "live Mitsuba oracle rendering only the pixels it asks for at that spp, stopped at its end of 4x4 "
             "blocks; report the time ratio and DCM's relative L1 error against the full render (filtered output "
-            "image). Writes DIR/timing.json and DIR/timing.csv."
+            "image); then the wall time uniform spp and adaptive-spp need to reach DCM's error. Writes DIR/timing.json "
+            "and DIR/timing.csv."
         ),
     )
     t.add_argument("--scene", action="append", metavar="NAME|FILE.xml",
@@ -45,8 +46,9 @@ def register(subparsers):
             "Render (or load from the cache) a noisy stack of K passes of n spp for the scene, then at the same "
             "total number of samples compare the renderer's all-pixel images (mean of c passes everywhere) with "
             "samplers that relocate samples (dcm[confidence=K], stratified[confidence=auto], ...), scored against "
-            "the converged reference on the filtered output image. Writes a run directory (results.csv, "
-            "references.json, manifest.json, artifacts/) and its error-vs-samples plots."
+            "the converged reference on the filtered output image; adaptive-spp (Cycles-style adaptive "
+            "sampling) runs beside them. Writes a run directory (results.csv, references.json, manifest.json, artifacts/, "
+            "equal_cost_tables.md) and its error-vs-samples plots."
         ),
     )
     e.add_argument("--scene", default="bath", metavar="NAME|FILE.xml", help="scene (default bath)")
@@ -55,8 +57,8 @@ def register(subparsers):
     e.add_argument("--spp-per-pass", default="4", metavar="N", help="samples per pixel of each pass (default 4)")
     e.add_argument("--reference-spp", metavar="N", help="spp of the converged reference (default the preset's)")
     e.add_argument("--sampler", action="append", metavar="SPEC",
-                   help="relocation contestant, e.g. dcm[confidence=8] (repeatable; default dcm and stratified "
-                        "at confidence=K and confidence=auto)")
+                   help="contestant, e.g. dcm[confidence=8] or adaptive-spp (repeatable; default dcm and stratified "
+                        "at confidence=K and confidence=auto, and adaptive-spp)")
     e.add_argument("--budgets", metavar="B,...",
                    help="sample budgets in passes over every pixel, each in (0, K] (default 0.25,0.5,1,2,4,...,K)")
     e.add_argument("--seeds", default="1", metavar="N", help="sampler seeds 0..N-1 (default 1)")

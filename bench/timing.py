@@ -17,6 +17,10 @@ In one process and for each scene:
    against the cached reference of the same settings (another render at the
    same spp, other seeds), when the cache holds one.
 
+4. the peers a renderer's user would pick instead, timed until their error
+   is within DCM's (:mod:`bench.timing_peers`): uniform spp (full frames,
+   accumulated) and ``adaptive-spp`` on a live oracle of its own.
+
 ``dcm_s`` is the wall time from binding the sampler to the mark (sampler and
 oracle together; ``oracle_s`` is the oracle's share) plus the reconstruction;
 ``ratio = dcm_s / full_s``. The line buffer is rasterized before the clock
