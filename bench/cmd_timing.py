@@ -112,12 +112,13 @@ def timing_command(args):
               f"{r['rel_l1']:8.4f}  {mark}  ({frac}; load average {r['load_before']:.1f})")
     if not args.no_peers:
         print(f"time to reach DCM's rel L1: {'scene':<10} {'dcm_s':>8} {'uniform_s':>10} {'spp':>5} "
-              f"{'adaptive_s':>11} {'mean spp':>8}")
+              f"{'adaptive_s':>11} {'mean spp':>8} {'threshold':>9} (earlier tries)")
         for r in results:
             u = f"{r['uniform_s']:10.2f}" + ("" if r["uniform_reached"] else "+")
             a = f"{r['adaptive_s']:11.2f}" + ("" if r["adaptive_reached"] else "+")
             print(f"{'':27}{r['scene']:<10} {r['dcm_s']:8.2f} {u} {r['uniform_spp']:5d} {a} "
-                  f"{r['adaptive_mean_spp']:8.1f}")
+                  f"{r['adaptive_mean_spp']:8.1f} {r['adaptive_threshold']:9.4g} ({r['adaptive_tries'] - 1}: "
+                  f"{r['adaptive_tries_s']:.2f} s)")
         print("(+: the target was not reached; the time is that of the whole run)")
     for p in paths:
         print(p)

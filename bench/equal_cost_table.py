@@ -83,10 +83,10 @@ def format_table(rows, *, metric, floor=None, lower_is_better=True):
             if not math.isfinite(v):
                 txt.append("-")
             else:
-                txt.append(f"**{v:.4f}**" if v == best else f"{v:.4f}")
+                txt.append(f"**{v:.4g}**" if v == best else f"{v:.4g}")
         out.append(f"| {b:g} | {samples.get(b, 0) / 1e6:.3g} M | " + " | ".join(txt) + " |")
     if floor is not None and floor.get(metric) is not None:
-        out.append(f"\nnoise floor of the converged reference ({metric}): {float(floor[metric]):.4f}")
+        out.append(f"\nnoise floor of the converged reference ({metric}): {float(floor[metric]):.4g}")
     return "\n".join(out)
 
 

@@ -12,6 +12,12 @@ needs before its filtered output image is within DCM's relative L1 error.
 - ``adaptive``: :class:`baselines.adaptive_spp.AdaptiveSppSampler` on a
   :class:`~oracle.rendering.live.LiveMitsubaOracle` whose pass is ``unit_spp``
   samples; its error is checked after each of its passes (each ``step``).
+  When every pixel has stopped under its noise threshold before the error
+  is reached, the run is repeated with half the threshold (at most
+  ``tries`` runs), as a user lowers Cycles' noise threshold until the image
+  is good enough; the time reported is that of the run that reached it
+  (the earlier runs are the price of not knowing the threshold, and are
+  reported apart).
 
 Only the peer's own work is on the clock: rendering, the sampler's
 bookkeeping and the image it returns. Scoring it against the full render
@@ -36,7 +42,7 @@ DEFAULT_UNIT_SPP = 16
 PEER_FIELDS = (
     "uniform_s", "uniform_spp", "uniform_reached", "uniform_rel_l1",
     "adaptive_spec", "adaptive_unit_spp", "adaptive_s", "adaptive_reached", "adaptive_rel_l1", "adaptive_samples",
-    "adaptive_mean_spp", "adaptive_oracle_s",
+    "adaptive_mean_spp", "adaptive_oracle_s", "adaptive_threshold", "adaptive_tries", "adaptive_tries_s",
 )
 
 
@@ -104,7 +110,7 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
 
 
 def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, spec=DEFAULT_PEER,
-                           unit_spp=DEFAULT_UNIT_SPP, lines=None, say=None):
+                           unit_spp=DEFAULT_UNIT_SPP, lines=None, tries=3, say=None):
     """Wall time of ``adaptive-spp`` on the live oracle until its output image is within ``target`` of ``full_out``.
 
     Parameters
@@ -113,6 +119,8 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
         An ``adaptive-spp`` spec; ``max_passes`` defaults to ``spp // unit_spp``.
     unit_spp : int
         Samples of one pass of the live oracle (at most ``spp // 8``, at least 1).
+    tries : int
+        Most runs, the threshold halved after each run that stopped short of ``target``.
     Other parameters as :func:`uniform_time_to_reach`.
 
     Returns
@@ -120,13 +128,11 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
     result : dict
         ``adaptive_s`` (sampler and oracle time up to the first check within
         target, or to its end), ``adaptive_reached``, ``adaptive_rel_l1``,
-        ``adaptive_samples``, ``adaptive_mean_spp``, ``adaptive_oracle_s``.
+        ``adaptive_samples``, ``adaptive_mean_spp``, ``adaptive_oracle_s``,
+        ``adaptive_threshold`` (of that run), ``adaptive_tries`` and
+        ``adaptive_tries_s`` (the time of the runs before it).
     """
-    from oracle.rendering.live import LiveMitsubaOracle
-
     from . import registry
-    from .metrics import rel_l1
-    from .runner import output_image
 
     # At small spp (tests, ci quality) the pass shrinks so that a few passes still fit under spp.
     unit_spp = max(1, min(int(unit_spp), spp // 8))
@@ -139,7 +145,27 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
     params.setdefault("max_passes", spp // unit_spp)
     if params["max_passes"] * unit_spp > spp:
         raise ValueError(f"{spec}: max_passes x {unit_spp} spp is beyond the full render's {spp} spp")
-    text = registry.Spec("adaptive-spp", tuple(params.items())).text
+    threshold = float(params.get("threshold", 0.05))
+    before_s = 0.0
+    for k in range(max(1, int(tries))):
+        params["threshold"] = threshold
+        result = _adaptive_run(registry.Spec("adaptive-spp", tuple(params.items())).text, mscene, sensor, integrator,
+                               full_out, target, unit_spp=unit_spp, seed=seed, scale=scale, lines=lines, say=say)
+        result.update(adaptive_threshold=threshold, adaptive_tries=k + 1, adaptive_tries_s=before_s)
+        if result["adaptive_reached"] or result["adaptive_mean_spp"] >= params["max_passes"] * unit_spp:
+            break  # reached, or every pixel at its most passes: a lower threshold cannot help
+        before_s += result["adaptive_s"]
+        threshold /= 2
+    return result
+
+
+def _adaptive_run(text, mscene, sensor, integrator, full_out, target, *, unit_spp, seed, scale, lines, say):
+    from oracle.rendering.live import LiveMitsubaOracle
+
+    from . import registry
+    from .metrics import rel_l1
+    from .runner import output_image
+
     oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, spp=unit_spp, seed=seed + 7919,
                                lines=lines, ids=False)
     smp = registry.make_sampler(text)

@@ -65,6 +65,6 @@ def test_table_has_every_contestant_and_marks_the_best(peer_run):
     assert samples[4] == 4 * N_SPP * 30 * 40
     text = format_table(rows, metric="relmse", floor={"relmse": 0.001})
     best8 = min(values[(8, c)] for c in columns)
-    assert f"**{best8:.4f}**" in text and "noise floor" in text and text.count("\n| ") == 4
+    assert f"**{best8:.4g}**" in text and "noise floor" in text and text.count("\n| ") == 4
     md = write_tables(out)
     assert (out / "equal_cost_tables.md").read_text() == md and "### two: flip at equal cost" in md
