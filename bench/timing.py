@@ -28,7 +28,9 @@ starts (the paper treats visible lines as given by a hardware renderer); its
 time is reported as ``lines_s``. Both paths are warmed up first (Dr.Jit
 kernels compiled or loaded from the kernel cache, the sampler's numba kernels
 run once on a tiny image) so neither pays the compilation. The machine's load average is recorded before and after each
-scene, because on a shared machine it moves the numbers.
+scene, because on a shared machine it moves the numbers; so is the process's
+CPU time of each timed part (``*_cpu_s``, all its threads), which other
+processes' load moves much less.
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ FIELDS = (
     "render_noise_rel_l1", "meets_target",
     "stage", "reached", "evaluated_pct", "n_evaluated", "n_samples", "full_samples", "sampler_s", "oracle_s",
     "reconstruct_s", "lines_s", "warmup_s", "oracle_samples_per_s", "full_samples_per_s", "load_before",
-    "load_after", "variant", "integrator", "seed",
+    "load_after", "variant", "integrator", "seed", "full_cpu_s", "dcm_cpu_s",
 ) + PEER_FIELDS
 
 
@@ -279,10 +281,13 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     warmup_s = time.perf_counter() - t0
 
     say(f"{desc.name}: full render {W}x{H} at {spp} spp")
+    c0 = time.process_time()
     full, full_s = _full_render(mscene, sensor, integrator, spp, seed=seed, chunk_spp=chunk_spp)
+    full_cpu_s = time.process_time() - c0
 
     say(f"{desc.name}: {spec.text} on the live oracle up to {stage}")
     smp = registry.make_sampler(spec)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     smp.bind(oracle, seed=seed)
     reached = run_to_stage(smp, stage)
@@ -291,6 +296,7 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     work = smp.reconstruct()
     reconstruct_s = time.perf_counter() - t1
     dcm_s = run_s + reconstruct_s
+    dcm_cpu_s = time.process_time() - c0
     full_out = output_image(full, scale=scale)
     err = rel_l1(full_out, output_image(work, scale=scale))
     floor = _floor(scene, quality, work_shape, spp, full_out, scale)
@@ -313,6 +319,8 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
         "spp": spp,
         "full_s": full_s,
         "dcm_s": dcm_s,
+        "full_cpu_s": full_cpu_s,
+        "dcm_cpu_s": dcm_cpu_s,
         "ratio": ratio,
         "rel_l1": err,
         "render_noise_rel_l1": floor,

@@ -19,7 +19,8 @@ needs before its filtered output image is within DCM's relative L1 error.
   (the earlier runs are the price of not knowing the threshold, and are
   reported apart).
 
-Only the peer's own work is on the clock: rendering, the sampler's
+Wall time and the process's CPU time (all threads) are both recorded; on a
+shared machine the second is the steadier. Only the peer's own work is on the clock: rendering, the sampler's
 bookkeeping and the image it returns. Scoring it against the full render
 (filtering and the error) is not; neither is it for DCM in :mod:`bench.timing`.
 Neither peer may go past the full render's spp per pixel.
@@ -43,6 +44,7 @@ PEER_FIELDS = (
     "uniform_s", "uniform_spp", "uniform_reached", "uniform_rel_l1",
     "adaptive_spec", "adaptive_unit_spp", "adaptive_s", "adaptive_reached", "adaptive_rel_l1", "adaptive_samples",
     "adaptive_mean_spp", "adaptive_oracle_s", "adaptive_threshold", "adaptive_tries", "adaptive_tries_s",
+    "uniform_cpu_s", "adaptive_cpu_s",
 )
 
 
@@ -91,9 +93,10 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
 
     acc = None
     done = 0
-    clock = 0.0
+    clock = cpu = 0.0
     err = math.nan
     for k, n in enumerate(_uniform_passes(spp, chunk_spp)):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         img = np.asarray(mi.render(mscene, sensor=sensor, integrator=integrator, spp=n,
                                    seed=derive_seed(seed, 1 << 21, k)), dtype=np.float64)[..., :3]
@@ -101,12 +104,13 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
         done += n
         work = (acc / done).astype(np.float32)
         clock += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         err = rel_l1(full_out, output_image(work, scale=scale))
         if err <= target:
             break
     if say is not None:
         say(f"uniform: {done} spp in {clock:.2f} s, rel L1 {err:.4f} (target {target:.4f})")
-    return {"uniform_s": clock, "uniform_spp": done, "uniform_reached": bool(err <= target), "uniform_rel_l1": err}
+    return {"uniform_s": clock, "uniform_cpu_s": cpu, "uniform_spp": done, "uniform_reached": bool(err <= target), "uniform_rel_l1": err}
 
 
 def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, spec=DEFAULT_PEER,
@@ -170,7 +174,8 @@ def _adaptive_run(text, mscene, sensor, integrator, full_out, target, *, unit_sp
                                lines=lines, ids=False)
     smp = registry.make_sampler(text)
     H, W = oracle.shape
-    clock = 0.0
+    clock = cpu = 0.0
+    c0 = time.process_time()
     t0 = time.perf_counter()
     smp.bind(oracle, seed=seed)
     err = math.nan
@@ -179,13 +184,15 @@ def _adaptive_run(text, mscene, sensor, integrator, full_out, target, *, unit_sp
         smp.step(oracle.n_pixels)
         work = smp.reconstruct()
         clock += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         err = rel_l1(full_out, output_image(work, scale=scale))
         if err <= target or oracle.n_samples == before:
             break
+        c0 = time.process_time()
         t0 = time.perf_counter()
     if say is not None:
         say(f"{text}: {clock:.2f} s, {oracle.n_samples / (H * W):.1f} spp on average, rel L1 {err:.4f} "
             f"(target {target:.4f})")
-    return {"adaptive_spec": text, "adaptive_unit_spp": unit_spp, "adaptive_s": clock,
+    return {"adaptive_spec": text, "adaptive_unit_spp": unit_spp, "adaptive_s": clock, "adaptive_cpu_s": cpu,
             "adaptive_reached": bool(err <= target), "adaptive_rel_l1": err, "adaptive_samples": int(oracle.n_samples),
             "adaptive_mean_spp": oracle.n_samples / (H * W), "adaptive_oracle_s": oracle.time_s}
