@@ -110,7 +110,8 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
             break
     if say is not None:
         say(f"uniform: {done} spp in {clock:.2f} s, rel L1 {err:.4f} (target {target:.4f})")
-    return {"uniform_s": clock, "uniform_cpu_s": cpu, "uniform_spp": done, "uniform_reached": bool(err <= target), "uniform_rel_l1": err}
+    return {"uniform_s": clock, "uniform_cpu_s": cpu, "uniform_spp": done, "uniform_reached": bool(err <= target),
+            "uniform_rel_l1": err}
 
 
 def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, spec=DEFAULT_PEER,
