@@ -170,8 +170,9 @@ def equal_cost_command(args):
     words = {"relocation": "relocation wins", "all-pixel": "all-pixel wins", "tie": "tie"}
     for metric in ("rel_l1", "relmse", "flip"):
         for line in summarize(rows, metric=metric):
-            print(f"{metric} at {line['n_samples']} samples: {line['allpixel_spec']} {line['allpixel']:.4f}, "
-                  f"best relocation {line['best']} {line['best_value']:.4f}: {words[line['verdict']]}"
+            reloc = (f"best relocation {line['best']} {line['best_value']:.4f}: {words[line['verdict']]}"
+                     if line["best"] else "no relocation contestant")
+            print(f"{metric} at {line['n_samples']} samples: {line['allpixel_spec']} {line['allpixel']:.4f}, {reloc}"
                   + (f"; {line['peer']} {line['peer_value']:.4f}" if line["peer"] else ""))
     from .equal_cost_table import write_tables
 
