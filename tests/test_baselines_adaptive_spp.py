@@ -124,12 +124,14 @@ def test_partial_pass_goes_to_highest_error_first():
 
 def test_tiles_keep_blocks_running():
     stack, _ = noisy_stack(shape=(16, 32))
-    s, _ = run(stack, "adaptive-spp[dilation=0,tile=8,threshold=0.05]", budget_samples=6 * 4 * 16 * 32)
+    # A budget that is never reached, so no pass is cut short at the end.
+    s, oracle = run(stack, "adaptive-spp[dilation=0,tile=8,threshold=0.05]", budget_samples=16 * 4 * 16 * 32)
+    assert s.finished and oracle.n_samples < 16 * 4 * 16 * 32
     p = s.passes
-    # Every 8x8 tile is uniform in passes until its last pixel stops.
+    # A tile runs while any of its pixels does, so every 8x8 tile has one pass count.
     blocks = p.reshape(2, 8, 4, 8)
-    assert (blocks.max(axis=(1, 3)) >= blocks.min(axis=(1, 3))).all()
-    assert p[:, :16].mean() > p[:, 16:].mean()
+    np.testing.assert_array_equal(blocks.max(axis=(1, 3)), blocks.min(axis=(1, 3)))
+    assert p[:, :16].min() > p[:, 16:].max()
 
 
 def test_grow_raises_the_pass_size():
