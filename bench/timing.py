@@ -17,6 +17,10 @@ In one process and for each scene:
    against the cached reference of the same settings (another render at the
    same spp, other seeds), when the cache holds one.
 
+4. the peers a renderer's user would pick instead, timed until their error
+   is within DCM's (:mod:`bench.timing_peers`): uniform spp (full frames,
+   accumulated) and ``adaptive-spp`` on a live oracle of its own.
+
 ``dcm_s`` is the wall time from binding the sampler to the mark (sampler and
 oracle together; ``oracle_s`` is the oracle's share) plus the reconstruction;
 ``ratio = dcm_s / full_s``. The line buffer is rasterized before the clock
@@ -24,7 +28,9 @@ starts (the paper treats visible lines as given by a hardware renderer); its
 time is reported as ``lines_s``. Both paths are warmed up first (Dr.Jit
 kernels compiled or loaded from the kernel cache, the sampler's numba kernels
 run once on a tiny image) so neither pays the compilation. The machine's load average is recorded before and after each
-scene, because on a shared machine it moves the numbers.
+scene, because on a shared machine it moves the numbers; so is the process's
+CPU time of each timed part (``*_cpu_s``, all its threads), which other
+processes' load moves much less.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from oracle.errors import ConfigError
+from .timing_peers import DEFAULT_PEER, DEFAULT_UNIT_SPP, PEER_FIELDS
 
 __all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "run_to_stage", "time_scene", "time_scenes",
            "write_timing"]
@@ -54,8 +61,8 @@ FIELDS = (
     "render_noise_rel_l1", "meets_target",
     "stage", "reached", "evaluated_pct", "n_evaluated", "n_samples", "full_samples", "sampler_s", "oracle_s",
     "reconstruct_s", "lines_s", "warmup_s", "oracle_samples_per_s", "full_samples_per_s", "load_before",
-    "load_after", "variant", "integrator", "seed",
-)
+    "load_after", "variant", "integrator", "seed", "full_cpu_s", "dcm_cpu_s",
+) + PEER_FIELDS
 
 
 class StopAtMark(Exception):
@@ -167,7 +174,8 @@ def _full_render(mscene, sensor, integrator, spp, *, seed, chunk_spp):
 
 
 def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, stage="end_4x4_blocks",
-               sampler="dcm", chunk_spp=64, progress=False):
+               sampler="dcm", chunk_spp=64, peers=True, peer=DEFAULT_PEER, peer_unit_spp=DEFAULT_UNIT_SPP,
+               progress=False):
     """Time a full render and DCM up to ``stage`` on one scene, with the live oracle.
 
     Parameters
@@ -190,6 +198,13 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     chunk_spp : int
         Most spp of one ``mi.render`` pass of the full render (passes are
         powers of four, as the reference renderer's).
+    peers : bool
+        Also time uniform spp and ``peer`` up to DCM's error
+        (:mod:`bench.timing_peers`); their fields are NaN otherwise.
+    peer : str
+        The ``adaptive-spp`` spec of the adaptive peer.
+    peer_unit_spp : int
+        Samples of one pass of the adaptive peer.
     progress : bool
         One line per step on stderr.
 
@@ -249,10 +264,13 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     warmup_s = time.perf_counter() - t0
 
     say(f"{desc.name}: full render {W}x{H} at {spp} spp")
+    c0 = time.process_time()
     full, full_s = _full_render(mscene, sensor, integrator, spp, seed=seed, chunk_spp=chunk_spp)
+    full_cpu_s = time.process_time() - c0
 
     say(f"{desc.name}: {spec.text} on the live oracle up to {stage}")
     smp = registry.make_sampler(spec)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     smp.bind(oracle, seed=seed)
     reached = run_to_stage(smp, stage)
@@ -261,10 +279,21 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     work = smp.reconstruct()
     reconstruct_s = time.perf_counter() - t1
     dcm_s = run_s + reconstruct_s
+    dcm_cpu_s = time.process_time() - c0
     full_out = output_image(full, scale=scale)
     err = rel_l1(full_out, output_image(work, scale=scale))
     floor = _floor(scene, quality, work_shape, spp, full_out, scale)
     ratio = dcm_s / full_s if full_s > 0 else math.nan
+    peer_result = {k: math.nan for k in PEER_FIELDS}
+    if peers:
+        from .timing_peers import adaptive_time_to_reach, uniform_time_to_reach
+
+        say(f"{desc.name}: uniform spp and {peer} up to DCM's rel L1 {err:.4f}")
+        peer_result.update(uniform_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
+                                                 scale=scale, chunk_spp=chunk_spp, say=say))
+        peer_result.update(adaptive_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
+                                                  scale=scale, spec=peer, unit_spp=peer_unit_spp, lines=lines,
+                                                  say=say))
     result = {
         "scene": desc.name,
         "quality": quality if work_shape is None else f"{quality} (custom)",
@@ -273,6 +302,8 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
         "spp": spp,
         "full_s": full_s,
         "dcm_s": dcm_s,
+        "full_cpu_s": full_cpu_s,
+        "dcm_cpu_s": dcm_cpu_s,
         "ratio": ratio,
         "rel_l1": err,
         "render_noise_rel_l1": floor,
@@ -295,6 +326,7 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
         "variant": mi.variant(),
         "integrator": str(desc.integrator if desc.xml_path is None else "xml"),
         "seed": int(seed),
+        **peer_result,
     }
     say(f"{desc.name}: full {full_s:.2f} s, DCM {dcm_s:.2f} s at {result['evaluated_pct']:.1f}% "
         f"(ratio {ratio:.3f}), rel L1 {err:.4f}")
@@ -347,8 +379,8 @@ def write_timing(results, out_dir, *, command=None):
     return json_path, csv_path
 
 
-def format_summary(results):
-    """The table ``dcm-bench timing`` prints, one line per scene under a header."""
+def format_summary(results, *, peers=True):
+    """The table ``dcm-bench timing`` prints, one line per scene under a header, then the peers' times."""
     out = [f"{'scene':<10} {'full_s':>8} {'dcm_s':>8} {'ratio':>7} {'pixels':>7} {'rel_l1':>8}  target "
            f"(ratio <= 1/{1 / TARGET_RATIO:g}, rel L1 <= {TARGET_REL_L1:g})"]
     for r in results:
@@ -359,4 +391,14 @@ def format_summary(results):
         out.append(f"{r['scene']:<10} {r['full_s']:8.2f} {r['dcm_s']:8.2f} {r['ratio']:7.3f} "
                    f"{r['evaluated_pct']:6.1f}% {r['rel_l1']:8.4f}  {mark}  ({frac}; load average "
                    f"{r['load_before']:.1f})")
+    if peers:
+        out.append(f"time to reach DCM's rel L1: {'scene':<10} {'dcm_s':>8} {'uniform_s':>10} {'spp':>5} "
+                   f"{'adaptive_s':>11} {'mean spp':>8} {'threshold':>9} (earlier tries)")
+        for r in results:
+            u = f"{r['uniform_s']:10.2f}" + ("" if r["uniform_reached"] else "+")
+            a = f"{r['adaptive_s']:11.2f}" + ("" if r["adaptive_reached"] else "+")
+            out.append(f"{'':27}{r['scene']:<10} {r['dcm_s']:8.2f} {u} {r['uniform_spp']:5d} {a} "
+                       f"{r['adaptive_mean_spp']:8.1f} {r['adaptive_threshold']:9.4g} ({r['adaptive_tries'] - 1}: "
+                       f"{r['adaptive_tries_s']:.2f} s)")
+        out.append("(+: the target was not reached; the time is that of the whole run)")
     return out

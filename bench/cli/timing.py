@@ -18,7 +18,8 @@ def register(subparsers):
             "For each scene, in one process: time a full Mitsuba render at the reference spp, then DCM on the "
             "live Mitsuba oracle rendering only the pixels it asks for at that spp, stopped at its end of 4x4 "
             "blocks; report the time ratio and DCM's relative L1 error against the full render (filtered output "
-            "image). Writes DIR/timing.json and DIR/timing.csv."
+            "image); then the wall time uniform spp and adaptive-spp need to reach DCM's error. Writes DIR/timing.json "
+            "and DIR/timing.csv."
         ),
     )
     t.add_argument("--scene", action="append", metavar="NAME|FILE.xml",
@@ -30,6 +31,10 @@ def register(subparsers):
     t.add_argument("--stage", default="end_4x4_blocks", metavar="MARK",
                    help="DCM stage mark where the clock stops (default end_4x4_blocks)")
     t.add_argument("--sampler", default="dcm", metavar="SPEC", help="DCM spec, e.g. dcm[tc=0.1] (default dcm)")
+    t.add_argument("--peer", default=None, metavar="SPEC",
+                   help="adaptive-spp spec timed up to DCM's error beside uniform spp (default "
+                        "adaptive-spp[min_passes=4] in passes of 16 spp)")
+    t.add_argument("--no-peers", action="store_true", help="skip the uniform and adaptive-spp time-to-error runs")
     t.add_argument("-o", "--output", metavar="DIR", help=f"output folder (default {DEFAULT_TIMING_OUTPUT})")
     t.set_defaults(func=timing_command)
 
@@ -40,20 +45,22 @@ def timing_command(args):
     from .. import registry
     from ..runner import rerenderable_scene
     from ..timing import format_summary, time_scene, write_timing
+    from ..timing_peers import check_peer
 
     resolve_quality(args.quality)
     spp = None if args.spp is None else positive_int(args.spp, "--spp")
     seed = nonnegative_int(args.seed, "--seed")
     registry.parse_spec(args.sampler)
+    peer = check_peer(args.peer)
     scenes = [rerenderable_scene(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
     out = Path(args.output) if args.output else DEFAULT_TIMING_OUTPUT
     results = []
     for scene in scenes:
         results.append(time_scene(scene, quality=args.quality, spp=spp, seed=seed, stage=args.stage,
-                                  sampler=args.sampler, progress=True))
+                                  sampler=args.sampler, peers=not args.no_peers, peer=peer, progress=True))
         # Written after every scene, so an interrupted run keeps what it measured.
         paths = write_timing(results, out, command=invoked_command())
-    for line in format_summary(results):
+    for line in format_summary(results, peers=not args.no_peers):
         print(line)
     for p in paths:
         print(p)
