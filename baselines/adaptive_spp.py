@@ -91,6 +91,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from oracle.params import Param, choice, flag, integer, number
 from oracle.protocol import Sampler, SamplerError
 from oracle.reconstruct import linear_fill
 
@@ -156,15 +157,6 @@ def grow_mask(mask, *, dilation=1, tile=0):
     return out
 
 
-def _positive_int(cfg, name, *, low=1, allow_none=False):
-    v = cfg[name]
-    if v is None and allow_none:
-        return None
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-        raise SamplerError(f"adaptive-spp: {name} must be an integer >= {low}, got {v!r}")
-    return int(v)
-
-
 class AdaptiveSppSampler(Sampler):
     """Adaptive samples per pixel with a half-buffer error estimate (Cycles, Mitsuba PR #1731).
 
@@ -200,34 +192,32 @@ class AdaptiveSppSampler(Sampler):
     """
 
     name = "adaptive-spp"
-    params: dict = {"min_passes": 2, "max_passes": None, "threshold": 0.05, "pass_size": 1, "grow": False,
-                    "dilation": 1, "tile": 0, "error": "cycles"}
+    params = {
+        "min_passes": Param(2, integer(min=2)),
+        "max_passes": Param(None, integer(min=1, optional=True)),
+        "threshold": Param(0.05, number(min=0)),
+        "pass_size": Param(1, integer(min=1)),
+        "grow": Param(False, flag()),
+        "dilation": Param(1, integer(min=0)),
+        "tile": Param(0, integer(min=0)),
+        "error": Param("cycles", choice(*ERRORS)),
+    }
 
     # -- set-up ------------------------------------------------------------------------
     def _setup(self):
         cfg = self.config
-        t = cfg["threshold"]
-        if isinstance(t, bool) or not isinstance(t, (int, float, np.number)) or not np.isfinite(t) or t < 0:
-            raise SamplerError(f"adaptive-spp: threshold must be a finite number >= 0, got {t!r}")
-        self.threshold = float(t)
-        if cfg["error"] not in ERRORS:
-            raise SamplerError(f"adaptive-spp: error must be one of {', '.join(ERRORS)}, got {cfg['error']!r}")
-        if not isinstance(cfg["grow"], (bool, np.bool_)):
-            raise SamplerError(f"adaptive-spp: grow must be true or false, got {cfg['grow']!r}")
-        self.pass_size = _positive_int(cfg, "pass_size")
-        self.dilation = _positive_int(cfg, "dilation", low=0)
-        self.tile = _positive_int(cfg, "tile", low=0)
-        min_passes = _positive_int(cfg, "min_passes")
-        max_passes = _positive_int(cfg, "max_passes", allow_none=True)
+        self.threshold = float(cfg["threshold"])
+        self.pass_size = int(cfg["pass_size"])
+        self.dilation = int(cfg["dilation"])
+        self.tile = int(cfg["tile"])
+        min_passes = int(cfg["min_passes"])
+        max_passes = None if cfg["max_passes"] is None else int(cfg["max_passes"])
         # A noisy oracle answers confidence > 1; a converged reference has one value per pixel.
         self.noisy = callable(getattr(self.oracle, "evaluate_adaptive", None))
         if not self.noisy:
             self.min_passes = self.max_passes = 1
             self.notes.append("converged oracle: one pass per pixel, nothing to adapt")
         else:
-            if min_passes < 2:
-                raise SamplerError(f"adaptive-spp: min_passes must be >= 2 (a half estimate needs two passes), "
-                                   f"got {min_passes}")
             if max_passes is None:
                 max_passes = int(getattr(self.oracle, "n_passes", 16))
             limit = getattr(self.oracle, "n_passes", None)

@@ -68,9 +68,10 @@ def number(*, min=None, max=None, positive=False):
                  refused=None if min is None else min - 1)
 
 
-def integer(*, min=None, max=None):
-    """An integer in ``[min, max]``."""
-    return Check(lambda v: _is_integer(v) and _in(v, min, max), "an integer" + _bounds_text(min, max),
+def integer(*, min=None, max=None, optional=False):
+    """An integer in ``[min, max]`` (``optional``: or None, meaning "decide from the data")."""
+    text = ("none or an integer" if optional else "an integer") + _bounds_text(min, max)
+    return Check(lambda v: (optional and v is None) or (_is_integer(v) and _in(v, min, max)), text,
                  refused=None if min is None else min - 1)
 
 

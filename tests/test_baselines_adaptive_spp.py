@@ -9,8 +9,6 @@ from bench.metrics import relmse
 from oracle import PixelOracle, SamplerError
 from oracle.noisy import NoisyStack, NoisyStackOracle
 
-from _synth import scene_like
-
 
 def noisy_stack(shape=(24, 32), K=16, sigma_left=0.3, sigma_right=0.01, split=0.5, seed=0):
     """A smooth image whose passes carry Gaussian noise of known sigma: high left of ``split * W``, low right of it."""
@@ -152,21 +150,29 @@ def test_same_seed_same_result_on_the_stack():
 
 # -- validation ----------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("params, match", [
-    ("min_passes=1", "min_passes must be >= 2"),
+    ("min_passes=1", "parameter min_passes must be an integer >= 2"),
+    ("threshold=-1", "parameter threshold must be a finite number >= 0"),
+    ("pass_size=0", "parameter pass_size must be an integer >= 1"),
+    ("error=l2", "parameter error must be one of 'cycles', 'relative'"),
+    ("tile=-2", "parameter tile must be an integer >= 0"),
+    ("max_passes=0", "parameter max_passes must be none or an integer >= 1"),
+])
+def test_bad_settings_fail_in_the_spec_with_the_parameter_named(params, match):
+    with pytest.raises(SamplerError, match=match):
+        registry.parse_spec(f"adaptive-spp[{params}]")
+
+
+@pytest.mark.parametrize("params, match", [
     ("max_passes=99", "beyond the oracle's 16 passes"),
     ("min_passes=4,max_passes=3", "below min_passes"),
-    ("threshold=-1", "threshold must be"),
-    ("pass_size=0", "pass_size must be an integer >= 1"),
-    ("error=l2", "error must be one of"),
-    ("tile=-2", "tile must be an integer >= 0"),
 ])
-def test_bad_settings_fail_at_bind_with_the_parameter_named(params, match):
+def test_settings_that_depend_on_the_oracle_fail_at_bind(params, match):
     stack, _ = noisy_stack()
     with pytest.raises(SamplerError, match=match):
         registry.make_sampler(f"adaptive-spp[{params}]").bind(NoisyStackOracle(stack))
 
 
-def test_converged_oracle_evaluates_every_pixel_once():
+def test_converged_oracle_evaluates_every_pixel_once(scene_like):
     ref = scene_like((9, 11))
     s = AdaptiveSppSampler().bind(PixelOracle(ref))
     s.run_to(ref.shape[0] * ref.shape[1])
@@ -177,9 +183,10 @@ def test_converged_oracle_evaluates_every_pixel_once():
 # -- on the live Mitsuba oracle ----------------------------------------------------------------------------
 def test_runs_on_the_live_oracle_and_stops_the_black_background_first():
     mi = pytest.importorskip("mitsuba")
+    from test_live import box_scene
+
     from oracle.rendering.live import LiveMitsubaOracle
     from oracle.rendering.variant import variant
-    from test_live import box_scene
 
     variant()
     scene = mi.load_dict(box_scene(), optimize=False)
