@@ -16,7 +16,9 @@ tied); the samplers of rank 1 are the scene's winners and share its win
     mean of its ranks;
 ``geomean_ratio_to_best``
     geometric mean over scenes of its error divided by the scene's lowest
-    error (1 = best everywhere).
+    error (1 = best everywhere). Errors below the noise floor count as the
+    floor; a scene whose best error is exactly 0 with no floor (a noise-free
+    reference reproduced exactly) gives no ratio and is left out of the mean.
 
 Errors are compared in error form: ``psnr`` as mean squared error
 ``10 ** (-psnr / 10)`` and ``ssim`` as ``1 - ssim``, so ratios and noise
@@ -180,12 +182,13 @@ def scene_table(values, *, floor=None):
         a["rank"] = 1 + sum(1 for t, b in stats.items() if t != s and b["mean"] < a["mean"] and not tied(a, b))
     winners = [s for s, a in stats.items() if a["rank"] == 1]
     best = min((a["mean"] for a in stats.values()), default=math.nan)
+    denom = max(best, tol)
     for s, a in stats.items():
         a["win"] = 1.0 / len(winners) if s in winners else 0.0
-        if best > 0:
-            a["ratio"] = a["mean"] / best
-        else:
-            a["ratio"] = 1.0 if a["mean"] == best else math.inf
+        if denom > 0:
+            a["ratio"] = max(a["mean"], denom) / denom
+        else:  # an exact answer on a noise-free reference: no scale to divide by, for anyone
+            a["ratio"] = math.nan
     return stats
 
 
@@ -241,14 +244,14 @@ def leaderboard(rows, *, floors=None, metrics=None, checkpoints=None):
                 for s, a in table.items():
                     per[s]["ranks"].append(a["rank"])
                     per[s]["wins"] += a["win"]
-                    per[s]["logs"].append(math.log(a["ratio"]) if 0 < a["ratio"] < math.inf else
-                                          (0.0 if a["ratio"] == 0 else math.inf))
+                    if math.isfinite(a["ratio"]):
+                        per[s]["logs"].append(math.log(a["ratio"]))
             block = []
             for s in order:
                 p = per[s]
                 if not p["ranks"]:
                     continue
-                gm = math.exp(sum(p["logs"]) / len(p["logs"])) if all(map(math.isfinite, p["logs"])) else math.inf
+                gm = math.exp(sum(p["logs"]) / len(p["logs"])) if p["logs"] else math.nan
                 block.append(Standing(metric, cp, s, len(p["ranks"]), p["wins"],
                                       float(np.mean(p["ranks"])), gm))
             block.sort(key=lambda t: (-t.wins, t.mean_rank, t.geomean_ratio_to_best))

@@ -145,3 +145,16 @@ def test_target_view_in_the_cli(tmp_path, capsys):
     text = run_leaderboard(run, targets=["rel_l1=0.25"], fmt="csv").splitlines()
     assert text[0] == "metric,target,scene,sampler,pixels_pct,reached"
     assert "rel_l1,0.25,a,random,,never" in text
+
+
+def test_a_scene_reproduced_exactly_has_no_ratio_and_errors_below_the_floor_count_as_the_floor(tmp_path):
+    values = {"exact": {"dcm": (0.0, 0.0), "painter": (0.02, 0.02)},
+              "floored": {"dcm": (0.001, 0.001), "painter": (0.004, 0.004)},
+              "plain": {"dcm": (0.2, 0.2), "painter": (0.1, 0.1)}}
+    floors = {"exact": {"rel_l1": 0.0}, "floored": {"rel_l1": 0.002}, "plain": {"rel_l1": 0.0}}
+    run = write_run(tmp_path / "run", values, floors)
+    got = {t.sampler: t for t in leaderboard(read_results(run), floors=read_floors(run))}
+    # exact: no ratio; floored: 0.001 counts as 0.002, painter 2; plain: dcm 2, painter 1
+    assert got["dcm"].geomean_ratio_to_best == pytest.approx(math.sqrt(1.0 * 2.0))
+    assert got["painter"].geomean_ratio_to_best == pytest.approx(math.sqrt(2.0 * 1.0))
+    assert got["dcm"].scenes == 3 and math.isfinite(got["painter"].geomean_ratio_to_best)
