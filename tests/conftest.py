@@ -198,6 +198,37 @@ def make_ramp(shape, offset=(0.2, 0.5, 0.3), d_row=(0.01, 0.0, 0.002), d_col=(0.
     return np.stack([o + a * r + b * c for o, a, b in zip(offset, d_row, d_col)], axis=-1).astype(np.float32)
 
 
+def make_box_scene(height=12, width=16):
+    """A Mitsuba scene dict: a floor, a red left wall, a sphere and a small area light.
+
+    Edges, a penumbra and a black background at any film size; ids in
+    ``scene.shapes()`` order are floor, left, sphere, light. The film has a
+    box filter, so pixels are independent. Load it with ``optimize=False``.
+    """
+    import mitsuba as mi
+
+    T = mi.ScalarTransform4f
+    diffuse = lambda rgb: {"type": "diffuse", "reflectance": {"type": "rgb", "value": rgb}}  # noqa: E731
+    return {
+        "type": "scene",
+        "integrator": {"type": "path", "max_depth": 3},
+        "sensor": {
+            "type": "perspective",
+            "fov": 40,
+            "to_world": T().look_at(origin=[0, 0, 3.5], target=[0, 0, 0], up=[0, 1, 0]),
+            "film": {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "rgb",
+                     "rfilter": {"type": "box"}},
+        },
+        "floor": {"type": "rectangle", "to_world": T().translate([0, -1, 0]).rotate([1, 0, 0], -90),
+                  "bsdf": diffuse([0.7, 0.7, 0.7])},
+        "left": {"type": "rectangle", "to_world": T().translate([-1, 0, 0]).rotate([0, 1, 0], 90),
+                 "bsdf": diffuse([0.7, 0.1, 0.1])},
+        "sphere": {"type": "sphere", "center": [0.2, -0.5, 0], "radius": 0.5, "bsdf": diffuse([0.5, 0.5, 0.5])},
+        "light": {"type": "rectangle", "to_world": T().translate([0, 0.99, 0]).rotate([1, 0, 0], 90).scale(0.3),
+                  "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [15, 15, 15]}}},
+    }
+
+
 @pytest.fixture(scope="session")
 def scene_like():
     """:func:`make_scene_like`: a Reference with a background, a rectangle, a disc, ids and lines."""
@@ -226,3 +257,8 @@ def slanted_step():
 def ramp():
     """:func:`make_ramp`: a linear ramp per channel."""
     return make_ramp
+
+
+@pytest.fixture(scope="session")
+def box_scene():
+    return make_box_scene

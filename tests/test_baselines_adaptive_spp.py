@@ -181,9 +181,8 @@ def test_converged_oracle_evaluates_every_pixel_once(scene_like):
 
 
 # -- on the live Mitsuba oracle ----------------------------------------------------------------------------
-def test_runs_on_the_live_oracle_and_stops_the_black_background_first():
-    mi = pytest.importorskip("mitsuba")
-    from test_live import box_scene
+def test_runs_on_the_live_oracle_and_stops_the_black_background_first(box_scene):
+    import mitsuba as mi
 
     from oracle.rendering.live import LiveMitsubaOracle
     from oracle.rendering.variant import variant

@@ -16,30 +16,6 @@ from oracle.rendering.live import LiveMitsubaOracle, primary_ids, trace_pixels
 H, W = 12, 16
 
 
-def box_scene(height=H, width=W):
-    """A floor, a red left wall, a sphere and a small area light: edges, a penumbra and a black background."""
-    T = mi.ScalarTransform4f
-    diffuse = lambda rgb: {"type": "diffuse", "reflectance": {"type": "rgb", "value": rgb}}  # noqa: E731
-    return {
-        "type": "scene",
-        "integrator": {"type": "path", "max_depth": 3},
-        "sensor": {
-            "type": "perspective",
-            "fov": 40,
-            "to_world": T().look_at(origin=[0, 0, 3.5], target=[0, 0, 0], up=[0, 1, 0]),
-            "film": {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "rgb",
-                     "rfilter": {"type": "box"}},
-        },
-        "floor": {"type": "rectangle", "to_world": T().translate([0, -1, 0]).rotate([1, 0, 0], -90),
-                  "bsdf": diffuse([0.7, 0.7, 0.7])},
-        "left": {"type": "rectangle", "to_world": T().translate([-1, 0, 0]).rotate([0, 1, 0], 90),
-                 "bsdf": diffuse([0.7, 0.1, 0.1])},
-        "sphere": {"type": "sphere", "center": [0.2, -0.5, 0], "radius": 0.5, "bsdf": diffuse([0.5, 0.5, 0.5])},
-        "light": {"type": "rectangle", "to_world": T().translate([0, 0.99, 0]).rotate([1, 0, 0], 90).scale(0.3),
-                  "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [15, 15, 15]}}},
-    }
-
-
 def _set_variant():
     """The project's own choice: llvm_ad_rgb with libLLVM >= 19, else scalar_rgb (never skips)."""
     from oracle.rendering.variant import variant
@@ -48,9 +24,9 @@ def _set_variant():
 
 
 @pytest.fixture(scope="module")
-def scene():
+def scene(box_scene):
     _set_variant()
-    return mi.load_dict(box_scene(), optimize=False)
+    return mi.load_dict(box_scene(H, W), optimize=False)
 
 
 def all_pixels():
@@ -251,9 +227,9 @@ import sys, numpy as np, mitsuba as mi
 mi.set_variant("scalar_rgb")
 sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[2])
-from test_live import box_scene
+from conftest import make_box_scene
 from oracle.rendering.live import LiveMitsubaOracle
-scene = mi.load_dict(box_scene(3, 4), optimize=False)
+scene = mi.load_dict(make_box_scene(3, 4), optimize=False)
 o = LiveMitsubaOracle(scene, spp=4, seed=1)
 rows, cols = np.divmod(np.arange(12), 4)
 rgb, ids = o.evaluate(rows, cols)
