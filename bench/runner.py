@@ -36,6 +36,7 @@ from oracle.io.files import (
 )
 
 from . import registry
+from .cluster import run_on_cluster, write_files
 from .config import parse_checkpoints, parse_seeds
 from .layout import RunLayout
 from .metrics import compute_metrics, noise_floor, rel_l1, rel_l2
@@ -129,7 +130,7 @@ def scene_source(scene, *, quality="default"):
     return SceneSource(text, "builtin", text, quality)
 
 
-def load_reference(source, *, progress=True):
+def load_reference(source, *, progress=True, client=None):
     """Load (rendering and caching if needed) the reference of a scene.
 
     Parameters
@@ -137,6 +138,9 @@ def load_reference(source, *, progress=True):
     source : SceneSource
     progress : bool, optional
         Show the renderer's progress bar.
+    client : distributed.Client, optional
+        Render a missing reference in tiles on this cluster
+        (:func:`oracle.rendering.tiles.get_reference_tiled`).
 
     Returns
     -------
@@ -156,6 +160,10 @@ def load_reference(source, *, progress=True):
         from oracle.io.exr import read_reference
 
         ref, path = read_reference(source.value), Path(source.value)
+    elif client is not None:
+        from oracle.rendering.tiles import get_reference_tiled
+
+        ref, path = get_reference_tiled(source.value, quality=source.quality, client=client, progress=progress)
     else:
         from oracle.rendering.render import get_reference
 
@@ -435,7 +443,7 @@ def _check_writable(root):
 
 
 def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="default", jobs=1, resume=False,
-               progress=None, command=None, matrix_name=None, config=None):
+               progress=None, command=None, matrix_name=None, config=None, scheduler=None, scheduler_file=None):
     """Run every (scene, sampler spec, seed) and write the run directory.
 
     Everything is validated before any work starts: scene names and files,
@@ -467,13 +475,17 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
         Command line recorded in the manifest (default ``sys.argv``).
     matrix_name, config : str, optional
         Recorded in the manifest; ``dcm-bench check`` picks thresholds by matrix name.
+    scheduler : str or distributed.Client, optional
+        Run on this Dask cluster instead (``jobs`` is then unused): an
+        address, or a connected client (left open). Missing references are
+        rendered there in tiles. See :mod:`bench.cluster`.
+    scheduler_file : str or Path, optional
+        The scheduler's JSON file, instead of ``scheduler``.
 
     Returns
     -------
     RunSummary
     """
-    from tqdm import tqdm
-
     checkpoints = parse_checkpoints(checkpoints)
     seeds = parse_seeds(seeds)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
@@ -494,11 +506,30 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     _check_writable(layout.root)
     check_header(layout.results)
     show = sys.stderr.isatty() if progress is None else bool(progress)
+    client, own_client = None, False
+    if scheduler is not None or scheduler_file is not None:
+        from .cluster import connect
+
+        if scheduler is not None and not isinstance(scheduler, (str, Path)):
+            client = scheduler
+        else:
+            client, own_client = connect(scheduler, scheduler_file=scheduler_file), True
+    try:
+        return _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, jobs, resume, show,
+                           command, matrix_name, config, client)
+    finally:
+        if own_client:
+            client.close()
+
+
+def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, jobs, resume, show, command,
+                matrix_name, config, client):
+    from tqdm import tqdm
 
     # References first: a NaN radiance or an unreadable file fails before any sampler runs.
     loaded = {}
     for src in sources:
-        ref, path = load_reference(src, progress=show)
+        ref, path = load_reference(src, progress=show, client=client)
         scale = scale_of(ref)
         ref_out = output_image(ref.radiance, scale=scale)
         floor = reference_floor(ref, scale=scale, ref_out=ref_out)
@@ -534,6 +565,7 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
         "seeds": list(seeds),
         "quality": quality,
         "jobs": jobs,
+        **({} if client is None else {"scheduler": client.scheduler.address}),
         "resume": bool(resume),
         "git_revision": _git_revision(),
         "references": {label: v[1].digest() for label, v in loaded.items()},
@@ -568,7 +600,9 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     status = "interrupted"
     bar = tqdm(total=len(tasks), desc="runs", unit="run", file=sys.stderr, disable=not show, dynamic_ncols=True)
 
-    def record(label, spec, seed, rows):
+    def record(label, spec, seed, rows, files=None):
+        if files:
+            write_files(layout.root, files)  # before the rows: a row on disk has its artifacts
         append_rows(layout.root, rows)
         errors = [r["error"] for r in rows if r["status"] != "ok"]
         if errors:
@@ -577,7 +611,12 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
         bar.update(1)
 
     try:
-        if jobs == 1 or len(tasks) <= 1:
+        if client is not None:
+            run_on_cluster(client, tasks, {label: (v[1], v[0].quality) for label, v in loaded.items()},
+                           checkpoints, record=record, bar=bar,
+                           error_rows=lambda label, spec, seed, exc: _error_rows(loaded[label], spec, seed,
+                                                                                 checkpoints, exc))
+        elif jobs == 1 or len(tasks) <= 1:
             for label, spec, seed in tasks:
                 src, ref, _, ref_out, scale, _ = loaded[label]
                 bar.set_postfix_str(f"{label} {spec} s{seed}")

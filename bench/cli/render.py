@@ -21,6 +21,11 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=0, help="rendering seed (default 0)")
     p.add_argument("-o", "--output", metavar="FILE", default=None, help="also copy the reference EXR to FILE")
     p.add_argument("--cache-dir", default=None, help="cache directory (default: $DCM_BENCH_CACHE or ~/.cache/dcm-bench)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="render in tiles on this Dask cluster (default $DASK_SCHEDULER_ADDRESS if set)")
+    p.add_argument("--scheduler-file", metavar="FILE", help="the JSON file of 'dask scheduler --scheduler-file FILE'")
+    p.add_argument("--tile", metavar="ROWSxCOLS", default=None,
+                   help="work pixels of one tile on a cluster (default 96x96)")
     p.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     p.set_defaults(func=run_render)
 
@@ -37,12 +42,27 @@ def run_render(args):
             raise ConfigError(f"-o/--output must name an .exr file, got {out}")
         if not out.parent.exists():
             raise ConfigError(f"-o/--output: directory {out.parent} does not exist")
-    ref, path = get_reference(args.scene, quality=args.quality, spp=args.spp, seed=args.seed,
-                              cache_dir=args.cache_dir, progress=not args.no_progress)
+    from ..cluster import connect, scheduler_from_env
+
+    scheduler, scheduler_file = scheduler_from_env(args.scheduler, args.scheduler_file)
+    if scheduler or scheduler_file:
+        from oracle.rendering.tiles import DEFAULT_TILE, get_reference_tiled, parse_tile
+
+        tile = parse_tile(args.tile or DEFAULT_TILE)
+        with connect(scheduler, scheduler_file=scheduler_file) as client:
+            ref, path = get_reference_tiled(args.scene, quality=args.quality, spp=args.spp, seed=args.seed,
+                                            tile=tile, client=client, cache_dir=args.cache_dir,
+                                            progress=not args.no_progress)
+    elif args.tile is not None:
+        raise ConfigError("--tile applies to a cluster render: give --scheduler ADDRESS too")
+    else:
+        ref, path = get_reference(args.scene, quality=args.quality, spp=args.spp, seed=args.seed,
+                                  cache_dir=args.cache_dir, progress=not args.no_progress)
     h, w = ref.shape
     print(f"reference: {path}")
+    tiles = f", tiles {ref.meta['tiles']}" if ref.meta.get("tiles") else ""
     print(f"  scene {ref.meta.get('scene')}, work {h}x{w}, {ref.meta.get('spp')} spp, seed {ref.meta.get('seed')}, "
-          f"{ref.meta.get('renderer')}")
+          f"{ref.meta.get('renderer')}{tiles}")
     if out is not None:
         shutil.copyfile(path, out)
         print(f"copied to: {out}")

@@ -6,6 +6,8 @@ import signal
 import sys
 from pathlib import Path
 
+from oracle.errors import ConfigError
+
 from ..config import positive_int
 from . import invoked_command
 
@@ -31,6 +33,10 @@ def register(subparsers):
     p.add_argument("--seeds", metavar="N", help="number of seeds (repetitions), seeds 0..N-1")
     p.add_argument("--quality", metavar="ci|default|paper", help="reference quality preset for rendered scenes")
     p.add_argument("--jobs", metavar="N", help="worker processes for independent runs (default 1)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on this Dask cluster (e.g. tcp://10.0.0.5:8786; default $DASK_SCHEDULER_ADDRESS if set); "
+                        "missing references are rendered there in tiles")
+    p.add_argument("--scheduler-file", metavar="FILE", help="the JSON file of 'dask scheduler --scheduler-file FILE'")
     p.add_argument("--resume", action="store_true",
                    help="skip runs already complete in DIR and run only what is missing")
     p.add_argument("-o", "--output", metavar="DIR", default=None, help=f"run directory (default {DEFAULT_OUTPUT})")
@@ -58,9 +64,14 @@ def build_matrix(args):
 
 
 def run_command(args):
+    from ..cluster import ENV_ADDRESS, scheduler_from_env
     from ..runner import parse_specs, run_matrix, scene_source
 
     matrix = build_matrix(args)
+    flag = "--scheduler" if args.scheduler else "--scheduler-file" if args.scheduler_file else ENV_ADDRESS
+    args.scheduler, args.scheduler_file = scheduler_from_env(args.scheduler, args.scheduler_file)
+    if args.jobs is not None and (args.scheduler or args.scheduler_file):
+        raise ConfigError(f"--jobs runs on this machine, {flag} on a Dask cluster; give one of them")
     # Validate names before anything renders.
     parse_specs(matrix.samplers)
     for scene in matrix.scenes:
@@ -110,4 +121,6 @@ def _run(out, matrix, args, run_matrix):
         command=invoked_command(),
         matrix_name=matrix.name,
         config=matrix.source,
+        scheduler=args.scheduler,
+        scheduler_file=args.scheduler_file,
     )

@@ -104,17 +104,23 @@ def to_mitsuba(desc):
     return scene, table
 
 
-def make_sensor(desc, work_shape, *, sampler="ldsampler"):
+def make_sensor(desc, work_shape, *, sampler="ldsampler", crop=None):
     """Perspective sensor of ``desc.camera`` with a box-filtered film.
 
     ``sampler`` is the Mitsuba sampler plugin: ``ldsampler`` (scrambled
-    low-discrepancy points, the default) or ``independent``.
+    low-discrepancy points, the default) or ``independent``. ``crop``, a
+    ``(row, col, rows, cols)`` window of the film, renders only those pixels.
     """
     variant()
     import mitsuba as mi
 
     h, w = work_shape
     cam = desc.camera
+    film = {"type": "hdrfilm", "width": int(w), "height": int(h), "pixel_format": "rgb",
+            "rfilter": {"type": "box"}}
+    if crop is not None:
+        r0, c0, ch, cw = (int(v) for v in crop)
+        film.update(crop_offset_x=c0, crop_offset_y=r0, crop_width=cw, crop_height=ch)
     return mi.load_dict({
         "type": "perspective",
         "fov": float(np.degrees(cam.fov_y_rad(work_shape))),
@@ -126,8 +132,7 @@ def make_sensor(desc, work_shape, *, sampler="ldsampler"):
         # samples at equal spp here, and each seed is still an independent, unbiased replicate.
         "sampler": {"type": sampler},
         # Box filter: each work pixel integrates its own area only, so pixels are independent samples.
-        "film": {"type": "hdrfilm", "width": int(w), "height": int(h), "pixel_format": "rgb",
-                 "rfilter": {"type": "box"}},
+        "film": film,
     })
 
 
