@@ -189,6 +189,11 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
         ``error_rows(label, spec, seed, exc) -> rows`` for a task the cluster could not run.
     bar : tqdm, optional
         Advanced by ``record``; its postfix shows the number of workers.
+
+    Returns
+    -------
+    resubmitted : int
+        Runs submitted again because their reference was lost with a worker.
     """
     from distributed import as_completed
 
@@ -204,6 +209,7 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
     digests = {label: ref.digest() for label, (ref, _) in references.items()}
     run = uuid.uuid4().hex[:8]
     pending = {}
+    resubmitted = 0
     ac = as_completed(loop=client.loop)
 
     def submit(task, attempt):
@@ -227,6 +233,7 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
             elif fut.status == "cancelled" and attempt < _MAX_RESUBMITS:
                 # Its reference was lost with a worker (scattered data is not recomputed): scatter it again.
                 submit(task, attempt + 1)
+                resubmitted += 1
                 continue
             else:
                 exc = fut.exception() if fut.status == "error" else RuntimeError(f"task {fut.status}")
@@ -234,6 +241,7 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
             if bar is not None:
                 bar.set_postfix_str(workers_text(client))
             record(label, spec, seed, rows, files)
+        return resubmitted
     except BaseException:
         # Ctrl-C, kill or a failure here: nothing more will be recorded, so stop the cluster's work on it.
         client.cancel(list(pending) + list(scattered.values()), force=True)

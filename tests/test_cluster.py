@@ -12,6 +12,7 @@ import json
 import os
 import signal
 import subprocess
+import threading
 import sys
 import time
 from pathlib import Path
@@ -188,8 +189,6 @@ def test_worker_killed_mid_run_is_retried_elsewhere_without_a_doubled_row(tmp_pa
     for f in attempts(control):
         f.unlink()
     (control / "hold").touch()
-    import threading
-
     out = {}
     th = threading.Thread(target=lambda: out.setdefault(
         "summary", runner.run_matrix(tmp_path / "cluster", scheduler=client, progress=False, **kw)))
@@ -377,3 +376,34 @@ def test_render_command_and_run_render_missing_references_on_the_cluster(tmp_pat
                                        progress=False)
     assert path2 == path and "tiles" not in again.meta
     np.testing.assert_array_equal(again.radiance, local.radiance)
+
+
+def test_reference_lost_with_its_only_worker_is_scattered_again(client, control, tiny_exr):
+    from oracle.io.exr import read_reference
+
+    ref = read_reference(tiny_exr)
+    local = runner.run_one(ref, "sleepy", 0, (5, 20), scene="tiny")
+    for f in attempts(control):
+        f.unlink()
+    (control / "hold").touch()
+    got, out = [], {}
+    # One run: the scheduler places it on the worker that holds its reference, the only copy.
+    th = threading.Thread(target=lambda: out.setdefault("resubmitted", cluster.run_on_cluster(
+        client, [("tiny", "sleepy", 0)], {"tiny": (ref, "file")}, (5, 20),
+        record=lambda *a: got.append(a), error_rows=lambda *a: pytest.fail(f"error rows for {a}"))))
+    th.start()
+    try:
+        wait_for(lambda: attempts(control), "the held attempt")
+        os.kill(int(attempts(control)[0].name.split("-")[1]), signal.SIGKILL)
+        wait_for(lambda: len(attempts(control)) >= 2, "the second attempt")
+    finally:
+        (control / "hold").unlink()
+        th.join(timeout=180)
+    assert not th.is_alive() and out["resubmitted"] == 1
+    assert len(got) == 1
+    label, spec, seed, rows, files = got[0]
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert {Path(f).name for f in files} == {"5.npz", "20.npz", "stages.json"}
+    for a, b in zip(local, rows, strict=True):
+        for m in METRICS:
+            assert a[m] == b[m], m
