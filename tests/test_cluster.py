@@ -407,3 +407,13 @@ def test_reference_lost_with_its_only_worker_is_scattered_again(client, control,
     for a, b in zip(local, rows, strict=True):
         for m in METRICS:
             assert a[m] == b[m], m
+
+
+def test_scheduler_precedence():
+    env = {cluster.ENV_ADDRESS: "tcp://127.0.0.1:8786"}
+    assert cluster.scheduler_from_env(environ={}) == (None, None)
+    assert cluster.scheduler_from_env(environ=env) == ("tcp://127.0.0.1:8786", None)
+    assert cluster.scheduler_from_env("tcp://127.0.0.1:1", environ=env) == ("tcp://127.0.0.1:1", None)
+    assert cluster.scheduler_from_env(None, "s.json", environ=env) == (None, "s.json")
+    with pytest.raises(ConfigError, match="not both"):
+        cluster.scheduler_from_env("tcp://127.0.0.1:1", "s.json", environ=env)
