@@ -366,7 +366,7 @@ def test_render_command_and_run_render_missing_references_on_the_cluster(tmp_pat
     runner.run_matrix(tmp_path / "run", scenes=["cornell"], samplers=["random"], checkpoints=(10,), quality="ci",
                       scheduler=client, progress=False)
     refs = json.loads((tmp_path / "run" / "references.json").read_text())
-    assert refs["cornell"]["meta"]["tiles"] == "96x96" and Path(refs["cornell"]["path"]).parent == cache
+    assert refs["cornell"]["meta"]["tiles"] == "192x256" and Path(refs["cornell"]["path"]).parent == cache
     # A reference rendered locally with the same settings is preferred: a cluster run scores against it.
     from oracle.rendering.render import get_reference
     from oracle.rendering.tiles import get_reference_tiled

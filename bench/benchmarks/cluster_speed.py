@@ -1,7 +1,7 @@
 """A LocalCluster of worker processes against the local run: a reference render in tiles and a sweep.
 
 Run: ``python -m bench.benchmarks.cluster_speed [--quality paper|default|ci] [--spp N] [--render-scene office]
-[--tile 96x96] [--sweep-scene office]... [--sweep-quality default] [--seeds 3] [--workers 2] [--no-render]
+[--tile 192x256] [--sweep-scene office]... [--sweep-quality default] [--seeds 3] [--workers 2] [--no-render]
 [--no-sweep]``.
 
 Both sides run in this one invocation, the local one first:
@@ -126,7 +126,7 @@ def main(argv=None):
     p.add_argument("--quality", default="paper", help="render quality preset (default paper, ~20 min on 2 cores)")
     p.add_argument("--spp", type=int, default=None, help="render spp (default the preset's)")
     p.add_argument("--render-scene", default="office")
-    p.add_argument("--tile", default="96x96", help="ROWSxCOLS work pixels per tile")
+    p.add_argument("--tile", default=None, help="ROWSxCOLS work pixels per tile (default that of oracle.rendering.tiles)")
     p.add_argument("--sweep-scene", action="append", default=None, help="default: office")
     p.add_argument("--sweep-quality", default="default")
     p.add_argument("--seeds", type=int, default=3)
@@ -137,9 +137,9 @@ def main(argv=None):
     args = p.parse_args(argv)
     from distributed import Client, LocalCluster
 
-    from oracle.rendering.tiles import parse_tile
+    from oracle.rendering.tiles import DEFAULT_TILE, parse_tile
 
-    tile = parse_tile(args.tile)
+    tile = parse_tile(args.tile or DEFAULT_TILE)
     t0 = time.perf_counter()
     with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None, silence_logs=40) as lc, Client(lc, set_as_default=False) as client:

@@ -25,7 +25,7 @@ def register(subparsers):
                    help="render in tiles on this Dask cluster (default $DASK_SCHEDULER_ADDRESS if set)")
     p.add_argument("--scheduler-file", metavar="FILE", help="the JSON file of 'dask scheduler --scheduler-file FILE'")
     p.add_argument("--tile", metavar="ROWSxCOLS", default=None,
-                   help="work pixels of one tile on a cluster (default 96x96)")
+                   help="work pixels of one tile on a cluster (default 192x256)")
     p.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     p.set_defaults(func=run_render)
 

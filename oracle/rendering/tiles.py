@@ -30,8 +30,9 @@ from .scenes import SCENE_VERSION, resolve_quality
 __all__ = ["DEFAULT_TILE", "parse_tile", "tile_windows", "render_tile", "render_hits", "assemble",
            "render_reference_tiled", "get_reference_tiled", "tiled_key"]
 
-#: Work pixels (rows, cols) of one tile: 176 tiles at paper size, 15 at default, 2 at CI quality.
-DEFAULT_TILE = (96, 96)
+#: Work pixels (rows, cols) of one tile: 36 tiles at paper size, 4 at default, 1 at CI quality (fewer,
+#: larger tiles spend less on the fixed cost of each Mitsuba render call).
+DEFAULT_TILE = (192, 256)
 
 
 def parse_tile(tile):
@@ -208,7 +209,7 @@ def render_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_s
     quality, spp, seed, work_shape
         As in :func:`oracle.rendering.render.render_reference`.
     tile : (2,) tuple of int or str, optional
-        Rows and columns of a tile (``"96x96"``).
+        Rows and columns of a tile (``"192x256"``).
     client : distributed.Client, optional
         Renders the tiles on its workers, each as soon as one is free; in
         this process, one after the other, without.
