@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from oracle.errors import ConfigError
+
 from .timing_peers import DEFAULT_PEER, DEFAULT_UNIT_SPP, PEER_FIELDS
 
 __all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "run_to_stage", "time_scene", "time_scenes",

@@ -414,3 +414,25 @@ def test_shared_scene_runs_through_the_benchmark(tmp_path, monkeypatch):
         rows = list(csv.DictReader(fh))
     assert rows and rows[0]["status"] == "ok"
     assert (int(rows[0]["work_height"]), int(rows[0]["work_width"])) == (42, 336)  # the film's 8:1
+
+
+def test_a_tiled_render_of_an_xml_scene_keeps_its_framing_and_ids(tmp_path):
+    # Tiles are crop windows of the scene's own sensor, also when the scene has a crop window of its own.
+    from oracle.rendering.tiles import get_reference_tiled
+
+    body = ('<shape type="sphere"><float name="radius" value="1.5"/></shape><shape type="rectangle"/>'
+            '<emitter type="constant"/>')
+    path = _scene(tmp_path, body, film='<integer name="width" value="60"/><integer name="height" value="30"/>'
+                  '<integer name="crop_offset_x" value="12"/><integer name="crop_width" value="36"/>'
+                  '<integer name="crop_height" value="30"/>')
+    local, _ = R.get_reference(str(path), quality="ci", spp=4, work_shape=(30, 36), cache_dir=tmp_path / "a",
+                               progress=False)
+    tiled, _ = get_reference_tiled(str(path), quality="ci", spp=4, work_shape=(30, 36), tile=(15, 12),
+                                   cache_dir=tmp_path / "b", progress=False)
+    assert tiled.shape == local.shape == (30, 36)
+    np.testing.assert_array_equal(tiled.ids, local.ids)
+    np.testing.assert_array_equal(tiled.lines, local.lines)
+    # Same view: the per-tile radiance agrees with the whole-film render within their Monte Carlo noise.
+    diff = np.abs(tiled.radiance - local.radiance).mean()
+    noise = np.abs(local.halves[0] - local.halves[1]).mean()
+    assert tiled.radiance.mean() > 0.1 and diff < 1.5 * noise

@@ -29,6 +29,11 @@ def register(subparsers):
                    help="which <sensor> of an XML scene to render (0-based, default 0)")
     p.add_argument("-o", "--output", metavar="FILE", default=None, help="also copy the reference EXR to FILE")
     p.add_argument("--cache-dir", default=None, help="cache directory (default: $DCM_BENCH_CACHE or ~/.cache/dcm-bench)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="render in tiles on this Dask cluster (default $DASK_SCHEDULER_ADDRESS if set)")
+    p.add_argument("--scheduler-file", metavar="FILE", help="the JSON file of 'dask scheduler --scheduler-file FILE'")
+    p.add_argument("--tile", metavar="ROWSxCOLS", default=None,
+                   help="work pixels of one tile on a cluster (default 192x256)")
     p.add_argument("--no-progress", action="store_true", help="do not show the progress bar")
     p.set_defaults(func=run_render)
 
@@ -49,19 +54,36 @@ def run_render(args):
             raise ConfigError(f"-o/--output: directory {out.parent} does not exist")
     from oracle.rendering.xml_scene import parse_defines, parse_size
 
+    from ..cluster import connect, scheduler_from_env
+
     is_xml = str(args.scene).lower().endswith(".xml")
     if not is_xml and (args.define or args.sensor is not None or args.size == "film"):
         raise ConfigError("--define, --sensor and --size film apply to Mitsuba .xml scenes only")
     if args.sensor is not None and args.sensor < 0:
         raise ConfigError(f"--sensor must be >= 0, got {args.sensor}")
     size = parse_size(args.size)
-    ref, path = get_reference(args.scene, quality=args.quality, spp=args.spp, seed=args.seed, work_shape=size,
-                              cache_dir=args.cache_dir, progress=not args.no_progress,
-                              defines=parse_defines(args.define) if is_xml else None, sensor=args.sensor)
+    scheduler, scheduler_file = scheduler_from_env(args.scheduler, args.scheduler_file)
+    if scheduler or scheduler_file:
+        from oracle.rendering.tiles import DEFAULT_TILE, get_reference_tiled, parse_tile
+
+        if args.define or args.sensor is not None:
+            raise ConfigError("--define and --sensor are not supported with a cluster render yet; render locally")
+        tile = parse_tile(args.tile or DEFAULT_TILE)
+        with connect(scheduler, scheduler_file=scheduler_file) as client:
+            ref, path = get_reference_tiled(args.scene, quality=args.quality, spp=args.spp, seed=args.seed,
+                                            work_shape=size, tile=tile, client=client, cache_dir=args.cache_dir,
+                                            progress=not args.no_progress)
+    elif args.tile is not None:
+        raise ConfigError("--tile applies to a cluster render: give --scheduler ADDRESS too")
+    else:
+        ref, path = get_reference(args.scene, quality=args.quality, spp=args.spp, seed=args.seed, work_shape=size,
+                                  cache_dir=args.cache_dir, progress=not args.no_progress,
+                                  defines=parse_defines(args.define) if is_xml else None, sensor=args.sensor)
     h, w = ref.shape
     print(f"reference: {path}")
+    tiles = f", tiles {ref.meta['tiles']}" if ref.meta.get("tiles") else ""
     print(f"  scene {ref.meta.get('scene')}, work {h}x{w}, {ref.meta.get('spp')} spp, seed {ref.meta.get('seed')}, "
-          f"{ref.meta.get('renderer')}")
+          f"{ref.meta.get('renderer')}{tiles}")
     for line in agreement_lines(ref.meta):
         print(f"  {line}")
     if out is not None:

@@ -293,8 +293,11 @@ def _fit_camera(mi, sensor, work_shape, near, far):
     return to_world, P, ortho, fov_deg, pixels_per_unit
 
 
-def xml_sensor(desc, work_shape, *, sampler="ldsampler"):
-    """The scene's own sensor with its film at ``work_shape`` (framing kept) and the given sampler plugin."""
+def xml_sensor(desc, work_shape, *, sampler="ldsampler", crop=None):
+    """The scene's own sensor with its film at ``work_shape`` (framing kept) and the given sampler plugin.
+
+    ``crop``, a ``(row, col, rows, cols)`` window of the work image, renders only those pixels (a tile).
+    """
     import mitsuba as mi
 
     h, w = (int(x) for x in work_shape)
@@ -307,7 +310,10 @@ def xml_sensor(desc, work_shape, *, sampler="ldsampler"):
               "pixel_format", "component_format", "sample_border"):
         film.pop(k, None)
     film.update(width=max(int(round(W * sx)), oxs + w), height=max(int(round(H * sy)), oys + h), pixel_format="rgb")
-    if (cw, ch, ox, oy) != (W, H, 0, 0):
+    if crop is not None:
+        r0, c0, th, tw = (int(v) for v in crop)
+        film.update(crop_offset_x=oxs + c0, crop_offset_y=oys + r0, crop_width=tw, crop_height=th)
+    elif (cw, ch, ox, oy) != (W, H, 0, 0):
         film.update(crop_offset_x=oxs, crop_offset_y=oys, crop_width=w, crop_height=h)
     d["film"] = film
     d["sampler"] = {"type": sampler}
