@@ -31,7 +31,7 @@ from .scenes import (
 )
 from .variant import renderer_version, variant
 
-__all__ = ["spp_passes", "to_mitsuba", "make_sensor", "render_reference", "get_reference",
+__all__ = ["spp_passes", "assemble_reference", "to_mitsuba", "make_sensor", "render_reference", "get_reference",
            "resolve_scene", "primary_hits", "reference_key"]
 
 def resolve_scene(scene, *, work_shape=None, quality="default", defines=None, sensor=None):
@@ -300,7 +300,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
     variant()
     import mitsuba as mi
 
-    from .agreement import agreement, scene_lines
+    from .agreement import scene_lines
 
     mscene, table = to_mitsuba(desc)
     if desc.xml_path is not None:
@@ -327,27 +327,42 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
         ids, depth, normal = primary_hits(mscene, sensor, table, shape)
         bar.update(1)
     t_render = time.perf_counter() - t_render
-    bad = int(np.count_nonzero(~np.isfinite(halves)))
-    if bad:
-        raise SceneError(f"Mitsuba produced {bad} non-finite radiance values for scene {desc.name!r}")
     t_raster = time.perf_counter()
     lines, raster = scene_lines(desc, shape, ids, depth)
     t_raster = time.perf_counter() - t_raster
     if timings is not None:
         timings.update(render_s=t_render, raster_s=t_raster, tessellate_s=float(getattr(desc, "tessellate_s", 0.0)))
+    return assemble_reference(desc, halves, ids=ids, depth=depth, normal=normal, lines=lines, raster=raster,
+                              spp=total, seed=seed, scale=int(preset["scale"]),
+                              quality=quality if work_shape is None and spp is None else f"{quality} (custom)")
+
+
+def assemble_reference(desc, halves, *, ids, depth, normal, lines, raster, spp, seed, scale, quality, extra=None):
+    """The :class:`Reference` of a finished render: the mean of the halves, the layers and the metadata.
+
+    Shared by the local render and the tiled one, so both give the same layout, metadata and, for an XML
+    scene, agreement figures. ``raster`` is pyrender's id buffer (for the figures); ``extra`` more metadata.
+    """
+    bad = int(np.count_nonzero(~np.isfinite(halves)))
+    if bad:
+        raise SceneError(f"Mitsuba produced {bad} non-finite radiance values for scene {desc.name!r}")
+    shape = tuple(desc.work_shape)
     radiance = (0.5 * (halves[0].astype(np.float64) + halves[1])).astype(np.float32)
     meta = {
         "scene": desc.name,
-        "spp": total,
+        "spp": spp,
         "seed": seed,
         "renderer": renderer_version(),
-        "scale": int(preset["scale"]),
-        "quality": quality if work_shape is None and spp is None else f"{quality} (custom)",
+        "scale": scale,
+        "quality": quality,
         "work_shape": f"{shape[0]}x{shape[1]}",
         "scene_version": SCENE_VERSION,
         "objects": json.dumps(desc.object_names),
+        **(extra or {}),
     }
     if desc.xml_path is not None:
+        from .agreement import agreement
+
         fig = agreement(raster, ids, lines, depth, normal, fallback=desc.fallback)
         meta["id_agreement"] = f"{fig['id_agreement']:.6f}"
         if fig["lines_on_discontinuity"] is not None:

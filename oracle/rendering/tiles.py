@@ -17,15 +17,13 @@ must be readable at the same path on the workers.
 
 from __future__ import annotations
 
-import json
 import sys
 
 import numpy as np
 
-from ..core import Reference
 from ..errors import SceneError
 from ..stats import derive_seed
-from .scenes import SCENE_VERSION, resolve_quality
+from .scenes import resolve_quality
 
 __all__ = ["DEFAULT_TILE", "parse_tile", "tile_windows", "render_tile", "render_hits", "assemble",
            "render_reference_tiled", "get_reference_tiled", "tiled_key"]
@@ -159,6 +157,8 @@ def render_hits(scene, *, quality="default", work_shape=None):
     depth : (H, W) float32 ndarray
     normal : (H, W, 3) float32 ndarray
     lines : (H, W) bool ndarray
+    raster : (H, W) uint32 ndarray
+        pyrender's ids, for the agreement figures of an XML scene.
     """
     from .agreement import scene_lines
     from .render import make_sensor, primary_hits
@@ -167,8 +167,8 @@ def render_hits(scene, *, quality="default", work_shape=None):
     desc, mscene, table, _ = _loaded(scene, shape)
     shape = tuple(desc.work_shape)
     ids, depth, normal = primary_hits(mscene, make_sensor(desc, shape), table, shape)
-    lines, _ = scene_lines(desc, shape, ids, depth)
-    return ids, depth, normal, lines
+    lines, raster = scene_lines(desc, shape, ids, depth)
+    return ids, depth, normal, lines, raster
 
 
 def assemble(tiles, windows, work_shape):
@@ -226,7 +226,7 @@ def render_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_s
     """
     from tqdm import tqdm
 
-    from .render import renderer_version, resolve_scene
+    from .render import assemble_reference, resolve_scene
 
     preset, shape, total = _settings(quality, spp, work_shape)
     seed = int(seed)
@@ -266,25 +266,11 @@ def render_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_s
             except BaseException:
                 client.cancel([hits_fut, *futs])
                 raise
-    ids, depth, normal, lines = hits
-    halves = assemble(tiles, windows, shape)
-    bad = int(np.count_nonzero(~np.isfinite(halves)))
-    if bad:
-        raise SceneError(f"Mitsuba produced {bad} non-finite radiance values for scene {desc.name!r}")
-    radiance = (0.5 * (halves[0].astype(np.float64) + halves[1])).astype(np.float32)
-    meta = {
-        "scene": desc.name,
-        "spp": total,
-        "seed": seed,
-        "renderer": renderer_version(),
-        "scale": int(preset["scale"]),
-        "quality": quality if work_shape is None and spp is None else f"{quality} (custom)",
-        "work_shape": f"{shape[0]}x{shape[1]}",
-        "scene_version": SCENE_VERSION,
-        "objects": json.dumps(desc.object_names),
-        "tiles": f"{tile[0]}x{tile[1]}",
-    }
-    return Reference(radiance, ids=ids, lines=lines, depth=depth, normal=normal, halves=halves, meta=meta)
+    ids, depth, normal, lines, raster = hits
+    return assemble_reference(desc, assemble(tiles, windows, shape), ids=ids, depth=depth, normal=normal,
+                              lines=lines, raster=raster, spp=total, seed=seed, scale=int(preset["scale"]),
+                              quality=quality if work_shape is None and spp is None else f"{quality} (custom)",
+                              extra={"tiles": f"{tile[0]}x{tile[1]}"})
 
 
 def _workers(client):
