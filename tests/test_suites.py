@@ -105,7 +105,7 @@ def test_a_suite_runs_and_its_leaderboard_agrees_with_results_csv(tree, capsys):
     assert {(t.metric, t.checkpoint_pct) for t in board} == {(m, c) for m in ("rel_l1", "flip") for c in (5, 20)}
     for t in board:
         wins = ranks = logs = 0.0
-        n = 0
+        n = n_ratios = 0
         for scene in man["scenes"]:
             vals = {}
             for r in rows:
@@ -123,11 +123,15 @@ def test_a_suite_runs_and_its_leaderboard_agrees_with_results_csv(tree, capsys):
             assert min(means, key=means.get) in winners
             wins += (t.sampler in winners) / len(winners)
             ranks += rank[t.sampler]
-            logs += math.log(means[t.sampler] / min(means.values()))
+            # errors below the noise floor count as the floor; an exact best with no floor gives no ratio
+            denom = max(min(means.values()), floor)
+            if denom > 0:
+                logs += math.log(max(means[t.sampler], denom) / denom)
+                n_ratios += 1
             n += 1
         assert t.scenes == n == 5
         assert t.wins == pytest.approx(wins) and t.mean_rank == pytest.approx(ranks / n)
-        assert t.geomean_ratio_to_best == pytest.approx(math.exp(logs / n))
+        assert t.geomean_ratio_to_best == pytest.approx(math.exp(logs / n_ratios))
     capsys.readouterr()
     assert cli.main(["leaderboard", str(out), "--metric", "rel_l1", "--checkpoint", "5", "--format", "csv"]) == 0
     lines = capsys.readouterr().out.splitlines()
