@@ -436,3 +436,13 @@ def test_a_tiled_render_of_an_xml_scene_keeps_its_framing_and_ids(tmp_path):
     diff = np.abs(tiled.radiance - local.radiance).mean()
     noise = np.abs(local.halves[0] - local.halves[1]).mean()
     assert tiled.radiance.mean() > 0.1 and diff < 1.5 * noise
+
+
+def test_cluster_render_refuses_defines_and_sensor_in_one_line(tmp_path, capsys):
+    from bench.cli import main
+
+    path = _scene(tmp_path, '<shape type="sphere"/>')
+    for extra in (["--define", "spp=4"], ["--sensor", "0"]):
+        rc = main(["render", str(path), "--quality", "ci", "--scheduler", "tcp://127.0.0.1:9", *extra])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and "not supported with a cluster render" in err[0]
