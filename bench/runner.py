@@ -48,6 +48,7 @@ __all__ = [
     "parse_specs",
     "scene_source",
     "rerenderable_scene",
+    "with_xml_options",
     "load_reference",
     "output_image",
     "reference_floor",
@@ -70,6 +71,8 @@ class SceneSource:
     (a Mitsuba scene file), ``"exr"`` (a reference EXR) or ``"object"`` (a
     :class:`~oracle.core.Reference` given in-process). ``entry`` is what
     named it (a suite's ``scenes`` entry: a name, file, directory or glob).
+    ``options`` are an XML scene's render options as ``(name, value)`` pairs:
+    ``work_shape`` (rows, cols) or ``"film"``, ``defines`` (pairs), ``sensor``.
     """
 
     label: str
@@ -77,6 +80,40 @@ class SceneSource:
     value: object
     quality: str = "default"
     entry: str = ""
+    options: tuple = ()
+
+    def render_options(self):
+        """``options`` as keywords of :func:`oracle.rendering.render.get_reference`."""
+        opts = dict(self.options)
+        if "defines" in opts:
+            opts["defines"] = dict(opts["defines"])
+        return opts
+
+
+def with_xml_options(sources, *, size=None, defines=None, sensor=None):
+    """``sources`` with ``run``'s ``--size``, ``--define`` and ``--sensor`` applied to their XML scenes.
+
+    Raises
+    ------
+    ConfigError
+        An option given but no XML scene to apply it to.
+    """
+    from oracle.rendering.xml_scene import parse_defines, parse_size
+
+    opts = []
+    if size is not None:
+        opts.append(("work_shape", parse_size(size)))
+    if defines:
+        opts.append(("defines", tuple(parse_defines(defines).items())))
+    if sensor is not None:
+        if int(sensor) < 0:
+            raise ConfigError(f"--sensor must be >= 0, got {sensor}")
+        opts.append(("sensor", int(sensor)))
+    if not opts:
+        return list(sources)
+    if not any(s.kind == "xml" for s in sources):
+        raise ConfigError("--size, --define and --sensor apply to Mitsuba .xml scenes, and the run has none")
+    return [dataclasses.replace(s, options=tuple(opts)) if s.kind == "xml" else s for s in sources]
 
 
 def rerenderable_scene(scene, *, quality="default"):
@@ -165,11 +202,15 @@ def load_reference(source, *, progress=True, client=None):
     elif client is not None:
         from oracle.rendering.tiles import get_reference_tiled
 
-        ref, path = get_reference_tiled(source.value, quality=source.quality, client=client, progress=progress)
+        opts = source.render_options()
+        if "defines" in opts or "sensor" in opts:
+            raise ConfigError(f"scene {source.label!r}: --define and --sensor are not supported on a cluster yet")
+        ref, path = get_reference_tiled(source.value, quality=source.quality, client=client, progress=progress,
+                                        **opts)
     else:
         from oracle.rendering.render import get_reference
 
-        ref, path = get_reference(source.value, quality=source.quality, progress=progress)
+        ref, path = get_reference(source.value, quality=source.quality, progress=progress, **source.render_options())
     ref.require_finite(what=f"scene {source.label!r}")
     return ref, path
 
@@ -563,7 +604,8 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
         "config": None if config is None else str(config),
         "scenes": labels,
         "scene_sources": {s.label: {"kind": s.kind, "source": None if s.kind == "object" else str(s.value),
-                                    "entry": s.entry or None} for s in sources},
+                                    "entry": s.entry or None,
+                                    **({"options": s.render_options()} if s.options else {})} for s in sources},
         "samplers": specs,
         "checkpoints": list(checkpoints),
         "seeds": list(seeds),

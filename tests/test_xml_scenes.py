@@ -1,5 +1,6 @@
 """User Mitsuba XML scenes: tessellation, instances, framing, ray-traced fallback, agreement figures, errors."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -446,3 +447,33 @@ def test_cluster_render_refuses_defines_and_sensor_in_one_line(tmp_path, capsys)
         rc = main(["render", str(path), "--quality", "ci", "--scheduler", "tcp://127.0.0.1:9", *extra])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and "not supported with a cluster render" in err[0]
+
+
+def test_run_takes_size_define_and_sensor_for_its_xml_scenes(tmp_path, capsys):
+    from bench.cli import main
+    from bench.results import read_results
+
+    path = tmp_path / "d.xml"
+    path.write_text("<scene version='3.0.0'><default name='r' value='1.0'/>"
+                    + _sensor('<integer name="width" value="60"/><integer name="height" value="30"/>')
+                    + '<shape type="sphere"><float name="radius" value="$r"/></shape><emitter type="constant"/>'
+                    + "</scene>")
+    out = tmp_path / "run"
+    rc = main(["run", "--scene", str(path), "--sampler", "random", "--checkpoints", "50", "--quality", "ci",
+               "--size", "24x36", "--define", "r=2.0", "--sensor", "0", "--no-report", "-o", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    rows = read_results(out)
+    assert {(r["work_height"], r["work_width"]) for r in rows} == {(24, 36)}
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["scene_sources"]["d"]["options"] == {"work_shape": [24, 36], "defines": {"r": "2.0"}, "sensor": 0}
+    # The define reached the render: a larger sphere covers more of the image than the file's own.
+    refs = {}
+    for define in ("r=1.0", "r=2.0"):
+        ref, _ = R.get_reference(str(path), quality="ci", spp=2, work_shape=(24, 36), defines=dict([define.split("=")]),
+                                 cache_dir=tmp_path / "c", progress=False)
+        refs[define] = (ref.ids > 0).mean()
+    assert refs["r=2.0"] > refs["r=1.0"]
+    # Without an XML scene the options are an error, in one line.
+    rc = main(["run", "--scene", "cornell", "--size", "24x36", "--no-report", "-o", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "apply to Mitsuba .xml scenes" in err[0]

@@ -32,6 +32,11 @@ def register(subparsers):
     p.add_argument("--checkpoints", metavar="PCT,...", help="percentages of pixels in (0, 100], e.g. 1,2,6,10")
     p.add_argument("--seeds", metavar="N", help="number of seeds (repetitions), seeds 0..N-1")
     p.add_argument("--quality", metavar="ci|default|paper", help="reference quality preset for rendered scenes")
+    p.add_argument("--size", metavar="ROWSxCOLS|film",
+                   help="work image size of the run's .xml scenes (multiples of 3), or 'film' for their own")
+    p.add_argument("--define", "-D", action="append", metavar="KEY=VALUE",
+                   help="a <default> parameter of the run's .xml scenes, like Mitsuba's -D (repeatable)")
+    p.add_argument("--sensor", type=int, metavar="N", help="which <sensor> of the run's .xml scenes (default 0)")
     p.add_argument("--jobs", metavar="N", help="worker processes for independent runs (default 1)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask cluster (e.g. tcp://10.0.0.5:8786; default $DASK_SCHEDULER_ADDRESS if set); "
@@ -65,7 +70,7 @@ def build_matrix(args):
 
 def run_command(args):
     from ..cluster import ENV_ADDRESS, scheduler_from_env
-    from ..runner import parse_specs, run_matrix
+    from ..runner import parse_specs, run_matrix, with_xml_options
     from ..suites import matrix_sources
 
     matrix = build_matrix(args)
@@ -75,7 +80,9 @@ def run_command(args):
         raise ConfigError(f"--jobs runs on this machine, {flag} on a Dask cluster; give one of them")
     # Validate names before anything renders.
     parse_specs(matrix.samplers)
-    sources = matrix_sources(matrix)
+    sources = with_xml_options(matrix_sources(matrix), size=args.size, defines=args.define, sensor=args.sensor)
+    if (args.scheduler or args.scheduler_file) and (args.define or args.sensor is not None):
+        raise ConfigError("--define and --sensor are not supported on a Dask cluster yet; run locally")
     out = Path(args.output) if args.output else DEFAULT_OUTPUT
     # A plain kill ends the run like Ctrl-C: finished rows are on disk already, the manifest says "interrupted".
     try:
