@@ -36,7 +36,7 @@ processes' load moves much less.
 from __future__ import annotations
 
 import csv
-import datetime
+import io
 import json
 import math
 import os
@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from oracle.errors import ConfigError
+from oracle.io.files import atomic_write_text, json_default, now_iso, versions
 
 from .timing_peers import DEFAULT_PEER, DEFAULT_UNIT_SPP, PEER_FIELDS
 
@@ -347,36 +348,22 @@ def write_timing(results, out_dir, *, command=None):
     paths : tuple of Path
         ``(json_path, csv_path)``.
     """
-    from importlib import metadata
-
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    versions = {}
-    for dist in ("mitsuba", "drjit", "numpy"):
-        try:
-            versions[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            versions[dist] = None
     doc = {
         "command": command,
-        "time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "time": now_iso(),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
-        "versions": versions,
+        "versions": versions(("mitsuba", "drjit")),
         "target": {"ratio": TARGET_RATIO, "rel_l1": TARGET_REL_L1},
         "results": list(results),
     }
-    json_path = out / "timing.json"
-    csv_path = out / "timing.csv"
-    tmp = json_path.with_name(f".{json_path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, json_path)
-    tmp = csv_path.with_name(f".{csv_path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=FIELDS, lineterminator="\n", extrasaction="ignore")
-        writer.writeheader()
-        for r in results:
-            writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
-    os.replace(tmp, csv_path)
+    json_path = atomic_write_text(out / "timing.json", json.dumps(doc, indent=1, default=json_default) + "\n")
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=FIELDS, lineterminator="\n", extrasaction="ignore")
+    writer.writeheader()
+    for r in results:
+        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    csv_path = atomic_write_text(out / "timing.csv", buf.getvalue())
     return json_path, csv_path
 
 
