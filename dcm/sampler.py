@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from oracle.params import (
@@ -859,14 +861,8 @@ class DCMPaperSampler(DCMSampler):
     """
 
     name = "dcm-paper"
-    params = {
-        **DCMSampler.params,
-        "noise_k": Param(0.0, number(min=0)),
-        "order": Param("random", choice("contrast", "random")),
-        "chunks": Param(1, integer(min=1)),
-        "quads": Param("cross", choice("full", "cross")),
-        "abs_tc": Param(0.0, number(min=0)),
-        "probe": Param(False, optional_flag()),
-        "probe_lum": Param(2.0, number(min=0)),
-        "dense": Param(0.0, number(min=0)),
-    }
+    # dcm's declarations with the paper's values as defaults; the checks are dcm's own.
+    _PAPER = {"noise_k": 0.0, "order": "random", "chunks": 1, "quads": "cross", "abs_tc": 0.0, "probe": False,
+              "dense": 0.0}
+    params = {**DCMSampler.params,
+              **{k: dataclasses.replace(DCMSampler.params[k], default=v) for k, v in _PAPER.items()}}
