@@ -175,3 +175,11 @@ def test_packaged_thresholds_follow_the_run_matrix(tmp_path, capsys):
         path = check.packaged_thresholds(run)
         assert path.name == f"{name}.toml" and path.is_file()
         assert check.load_thresholds(path).thresholds
+
+
+def test_cli_bad_margin_is_one_line_and_exit_2(tmp_path, capsys):
+    run = make_run(tmp_path / "run")
+    th = write(tmp_path / "t.toml", threshold("dcm", 6, "rel_l1", max=1.0))
+    assert cli.main(["check", str(run), "--thresholds", str(th), "--update", "--margin", "lots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--margin: expected a number, got 'lots'" in err[0]

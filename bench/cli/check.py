@@ -45,7 +45,7 @@ def check_command(args):
         try:
             margin = float(args.margin)
         except ValueError:
-            raise ValueError(f"--margin: expected a number, got {args.margin!r}") from None
+            raise ConfigError(f"--margin: expected a number, got {args.margin!r}") from None
         existed = path.is_file()
         changes = update_thresholds(run_dir, path, margin=margin)
         print(f"{'updated' if existed else 'created'} {path} from {run_dir} with margin {margin:g}:")
