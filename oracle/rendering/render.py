@@ -31,8 +31,10 @@ from .scenes import (
 )
 from .variant import renderer_version, variant
 
-__all__ = ["spp_passes", "assemble_reference", "to_mitsuba", "make_sensor", "render_reference", "get_reference",
+__all__ = ["spp_passes", "scene_integrator", "assemble_reference",
+           "to_mitsuba", "make_sensor", "render_reference", "get_reference",
            "resolve_scene", "primary_hits", "reference_key"]
+
 
 def resolve_scene(scene, *, work_shape=None, quality="default", defines=None, sensor=None):
     """A :class:`SceneDesc` from a built-in name, a path to a Mitsuba XML file, or a SceneDesc.
@@ -154,6 +156,16 @@ def make_sensor(desc, work_shape, *, sampler="ldsampler", crop=None):
         # Box filter: each work pixel integrates its own area only, so pixels are independent samples.
         "film": film,
     })
+
+
+def scene_integrator(desc, mscene):
+    """The integrator the reference is rendered with: the XML's own (Mitsuba's default ``path`` when it names
+    none), else the description's with its ``max_depth``."""
+    import mitsuba as mi
+
+    if desc.xml_path is not None:
+        return mscene.integrator() or mi.load_dict({"type": "path"})
+    return mi.load_dict({"type": desc.integrator, "max_depth": int(desc.max_depth), "rr_depth": 5})
 
 
 def spp_passes(n, *, max_pass=_PASS_SPP):
@@ -303,11 +315,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
     from .agreement import scene_lines
 
     mscene, table = to_mitsuba(desc)
-    if desc.xml_path is not None:
-        # Mitsuba's default when the XML names none.
-        integ = mscene.integrator() or mi.load_dict({"type": "path"})
-    else:
-        integ = mi.load_dict({"type": desc.integrator, "max_depth": int(desc.max_depth), "rr_depth": 5})
+    integ = scene_integrator(desc, mscene)
     sensor = make_sensor(desc, shape)
     sensor_rest = make_sensor(desc, shape, sampler="independent")
     half_spp = total // 2
@@ -415,11 +423,12 @@ def get_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None
     """
     from ..io.cache import cached_reference
 
-    key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, defines=defines,
-                        sensor=sensor)
+    # Resolved once: loading an XML scene parses it, tessellates its shapes and hashes its files.
+    desc = resolve_scene(scene, work_shape=work_shape, quality=quality, defines=defines, sensor=sensor)
+    key = reference_key(desc, quality=quality, spp=spp, seed=seed, work_shape=work_shape)
 
     def produce():
-        return render_reference(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape,
+        return render_reference(desc, quality=quality, spp=spp, seed=seed, work_shape=work_shape,
                                 progress=progress, defines=defines, sensor=sensor)
 
     return cached_reference(key, produce, cache_dir=cache_dir)
