@@ -276,15 +276,9 @@ def scene_parts(scene, *, quality="default", work_shape=None):
     desc = render.resolve_scene(scene, work_shape=work_shape, quality=quality)
     shape = tuple(desc.work_shape)
     render.variant()
-    import mitsuba as mi
 
     mscene, table = render.to_mitsuba(desc)
-    if desc.xml_path is not None:
-        # Mitsuba's default when the XML names none.
-        integrator = mscene.integrator() or mi.load_dict({"type": "path"})
-    else:
-        integrator = mi.load_dict({"type": desc.integrator, "max_depth": int(desc.max_depth), "rr_depth": 5})
-    return mscene, render.make_sensor(desc, shape), integrator, table, desc
+    return mscene, render.make_sensor(desc, shape), render.scene_integrator(desc, mscene), table, desc
 
 
 @contextlib.contextmanager

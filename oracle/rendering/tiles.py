@@ -80,21 +80,16 @@ _SCENES: dict = {}
 
 def _loaded(scene, shape):
     """The Mitsuba scene, integrator and description, loaded once per process (tiles of one scene share it)."""
-    from .render import resolve_scene, to_mitsuba
+    from .render import resolve_scene, scene_integrator, to_mitsuba
     from .variant import variant
 
     key = (str(scene), tuple(shape))
     if key not in _SCENES:
         variant()
-        import mitsuba as mi
 
         desc = resolve_scene(scene, work_shape=shape)
         mscene, table = to_mitsuba(desc)
-        if desc.xml_path is not None:
-            # Mitsuba's own default when the file names no integrator, as the local render does.
-            integ = mscene.integrator() or mi.load_dict({"type": "path"})
-        else:
-            integ = mi.load_dict({"type": desc.integrator, "max_depth": int(desc.max_depth), "rr_depth": 5})
+        integ = scene_integrator(desc, mscene)
         _SCENES.clear()  # one scene at a time keeps a worker's memory flat
         _SCENES[key] = (desc, mscene, table, integ)
     return _SCENES[key]
