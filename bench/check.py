@@ -50,7 +50,7 @@ from oracle.errors import ConfigError
 from .config import tomllib
 from .layout import RunLayout
 from .metrics import HIGHER_IS_BETTER, METRIC_COLUMNS
-from .results import read_results
+from .results import ok_rows, read_results
 
 __all__ = [
     "CHECKABLE",
@@ -181,12 +181,7 @@ def load_thresholds(path):
 
 
 def _leaderboard_entry(where, e):
-    bad = sorted(set(e) - _LEADERBOARD_KEYS)
-    if bad:
-        _fail(where, f"unknown key(s) {', '.join(bad)}; valid keys: {', '.join(sorted(_LEADERBOARD_KEYS))}")
-    missing = [k for k in ("sampler", "metric", "checkpoint") if k not in e]
-    if missing:
-        _fail(where, f"missing {', '.join(missing)}")
+    _check_keys(where, e, _LEADERBOARD_KEYS, ("sampler", "metric", "checkpoint"))
     bounds = {k: _number(where, k, e[k]) for k in _LEADERBOARD_BOUNDS if k in e}
     if not bounds:
         _fail(where, f"needs at least one of {', '.join(_LEADERBOARD_BOUNDS)}")
@@ -333,21 +328,24 @@ def check_run(run_dir, thresholds):
         measured = ", ".join(f"{v:.4g}" for v in vals)
         results.append(CheckResult("order", o["scene"], chain, o["checkpoint"], o["metric"], sign, measured,
                                    not bad, "; ".join(bad)))
-    for i, e in enumerate(th.leaderboards):
-        results.extend(_check_leaderboard(run_dir, e, f"leaderboard {i + 1}"))
+    if th.leaderboards:
+        from .leaderboard import read_floors
+
+        rows, floors = ok_rows(read_results(run_dir, missing_ok=True)), read_floors(run_dir)
+        for i, e in enumerate(th.leaderboards):
+            results.extend(_check_leaderboard(rows, floors, e, f"leaderboard {i + 1}"))
     return results
 
 
-def _check_leaderboard(run_dir, e, where):
-    from .leaderboard import leaderboard, read_floors
+def _check_leaderboard(rows, floors, e, where):
+    from .leaderboard import leaderboard
 
-    rows = read_results(run_dir, missing_ok=True)
-    cps = sorted({r["checkpoint_pct"] for r in rows if r["status"] == "ok"})
+    cps = sorted({r["checkpoint_pct"] for r in rows})
     if e["checkpoint"] not in cps:
         raise ConfigError(f"{where} names checkpoint {e['checkpoint']:g}%, which the run never measured "
                           f"(checkpoints measured: {', '.join(f'{c:g}' for c in cps)})")
     try:
-        board = leaderboard(rows, floors=read_floors(run_dir), metrics=[e["metric"]], checkpoints=[e["checkpoint"]])
+        board = leaderboard(rows, floors=floors, metrics=[e["metric"]], checkpoints=[e["checkpoint"]])
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     by_sampler = {t.sampler: t for t in board}

@@ -35,16 +35,14 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import json
 import math
 
 import numpy as np
 
 from oracle.errors import ConfigError
 
-from .layout import RunLayout
 from .metrics import HIGHER_IS_BETTER, METRIC_INFO, metric_label
-from .registry import PAPER_SAMPLERS
+from .plots import read_references, sampler_order
 from .results import ok_rows, read_results
 
 __all__ = [
@@ -119,28 +117,11 @@ def read_floors(run_dir):
     -------
     floors : dict of str to dict of str to float
     """
-    path = RunLayout(run_dir).references
-    if not path.is_file():
-        return {}
-    try:
-        refs = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"run_dir: {str(path)!r} is not valid JSON ({exc})") from None
     out = {}
-    for scene, entry in refs.items():
+    for scene, entry in read_references(run_dir).items():
         floor = (entry or {}).get("floor") or {}
         out[scene] = {m: float(v) for m, v in floor.items() if isinstance(v, (int, float)) and math.isfinite(v)}
     return out
-
-
-def _base(spec):
-    return spec.split("[")[0].split("+")[0].strip()
-
-
-def _sampler_order(rows):
-    seen = list(dict.fromkeys(r["sampler"] for r in rows))
-    return sorted(seen, key=lambda s: (PAPER_SAMPLERS.index(_base(s)) if _base(s) in PAPER_SAMPLERS
-                                       else len(PAPER_SAMPLERS), seen.index(s)))
 
 
 def _measured(rows, metric, checkpoint):
@@ -233,7 +214,7 @@ def leaderboard(rows, *, floors=None, metrics=None, checkpoints=None):
         if bad:
             raise ConfigError(f"--checkpoint: {', '.join(f'{c:g}' for c in bad)} not measured in this run; "
                               f"measured: {', '.join(f'{c:g}' for c in measured_cps)}")
-    order = _sampler_order(rows)
+    order = sampler_order(rows)
     out = []
     for metric in metrics:
         for cp in checkpoints:
@@ -298,7 +279,7 @@ def pixels_to_target(rows, *, metric, target):
     rows = ok_rows(rows)
     goal = error_form(metric, target)
     out = []
-    order = _sampler_order(rows)
+    order = sampler_order(rows)
     for scene in dict.fromkeys(r["scene"] for r in rows):
         for sampler in order:
             mine = [r for r in rows if r["scene"] == scene and r["sampler"] == sampler
