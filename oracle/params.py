@@ -63,6 +63,8 @@ def _in(v, lo, hi):
 def number(*, min=None, max=None, positive=False):
     """A finite real number in ``[min, max]`` (``positive``: strictly above 0)."""
     if positive:
+        if min is not None or max is not None:
+            raise ValueError("number(): give positive=True or bounds, not both")
         return Check(lambda v: _is_number(v) and v > 0, "a positive number", refused=0)
     return Check(lambda v: _is_number(v) and _in(v, min, max), "a finite number" + _bounds_text(min, max),
                  refused=None if min is None else min - 1)
