@@ -254,6 +254,7 @@ class _Loaded:
     part: PartHeader
     rgb_names: dict
     arrays: dict
+    _rad: np.ndarray | None = None
 
 
 def _load(path):
@@ -309,6 +310,13 @@ def _nonfinite_message(rad, path):
 
 
 def _radiance(loaded):
+    """The file's RGB radiance, converted once per load (a luminance/chroma image needs a filter pass)."""
+    if loaded._rad is None:
+        loaded._rad = _convert_radiance(loaded)
+    return loaded._rad
+
+
+def _convert_radiance(loaded):
     a = loaded.arrays
     if loaded.rgb_names == _YCA:
         from .yca import yca_to_rgb
