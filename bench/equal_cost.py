@@ -577,7 +577,7 @@ def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
         ``peer`` and ``peer_value``: the best of :data:`PEERS` (adaptive-spp)
         at that budget, or None and NaN; it is not a relocation contestant.
     """
-    ok = [r for r in rows if r.get("status") == "ok"]
+    ok = ok_rows(rows)
     out = []
     for r in ok:
         if not str(r["sampler"]).startswith(ALLPIXEL + "["):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .equal_cost import ALLPIXEL, PEERS
+from .results import ok_rows
 
 __all__ = ["cost_table", "format_table", "write_tables"]
 
@@ -45,7 +46,7 @@ def cost_table(rows, *, metric):
     samples : dict of float to int
         Samples of each budget (the all-pixel image's, else the most any contestant spent).
     """
-    ok = [r for r in rows if r.get("status") == "ok"]
+    ok = ok_rows(rows)
     K = None
     for r in ok:
         name = str(r["sampler"])
