@@ -198,7 +198,8 @@ class DCMSampler(Sampler):
         # luminance standard error of evaluated pixels, 0 where unknown (exact)
         self._sig = np.zeros((H, W), np.float32)
         self._noise_k = float(cfg["noise_k"])
-        self._abs_floor = 0.0  # set from the corner grid at the end of the subdivision
+        self._ybar = 0.0  # mean corner luminance, set at the end of the subdivision
+        self._abs_floor = 0.0  # abs_tc * _ybar
         noise = getattr(self.oracle, "noise", None)
         self._noise = noise if callable(noise) and self._noise_k > 0 else None
         self._sat_s2 = np.zeros((H + 1, W + 1), np.float64)
