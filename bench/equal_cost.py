@@ -38,7 +38,6 @@ cache (``oracle.io.cache.cache_dir() / "stacks"``).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import shlex
@@ -63,7 +62,7 @@ from oracle.rendering.stack import render_stack
 from . import registry
 from .layout import RunLayout
 from .metrics import HIGHER_IS_BETTER, compute_metrics, rel_l1, rel_l2
-from .results import COLUMNS, append_rows, ok_rows, read_results
+from .results import COLUMNS, append_rows, ok_rows, read_results, update_json
 from .runner import output_image
 
 __all__ = [
@@ -444,15 +443,11 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
         "floor": floor,
         "stack": {"passes": K, "spp_per_pass": stack.spp_per_pass, "render_s_per_sample": s_per_sample},
     }
-    refs = {}
-    if layout.references.is_file():
-        with contextlib.suppress(json.JSONDecodeError):
-            refs = json.loads(layout.references.read_text(encoding="utf-8"))
-    refs[scene] = entry
-    atomic_write_text(layout.references, json.dumps(refs, indent=1, default=json_default))
+    update_json(layout.references, lambda refs: {**refs, scene: entry})
+    stamps = versions(("mitsuba", "drjit"))
     manifest = {
-        "toolkit": versions(("mitsuba", "drjit"))["toolkit"],
-        "versions": versions(("mitsuba", "drjit")),
+        "toolkit": stamps["toolkit"],
+        "versions": stamps,
         "command": command if command is not None else shlex.join(sys.argv),
         "kind": "equal-cost",
         "scenes": [scene],

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
 from pathlib import Path
@@ -41,13 +42,13 @@ from pathlib import Path
 import numpy as np
 
 from oracle.errors import ConfigError
-from oracle.io.files import atomic_write_text, file_lock
+from oracle.io.files import atomic_write_text, file_lock, json_default
 
 from .layout import RunLayout
 from .metrics import METRIC_COLUMNS
 
 __all__ = ["COLUMNS", "NUMERIC_COLUMNS", "LOCK_NAME", "read_results", "ok_rows", "run_key",
-           "append_rows", "completed_runs", "locked"]
+           "append_rows", "completed_runs", "locked", "update_json"]
 
 COLUMNS = (
     "scene", "sampler", "params", "seed", "checkpoint_pct", "evaluated_pct", "n_evaluated", "n_requests",
@@ -216,3 +217,19 @@ def completed_runs(run_dir, checkpoints):
         if r["status"] == "ok":
             ok.setdefault(key, set()).add(pct)
     return {k for k, pcts in ok.items() if want <= pcts}
+
+
+def update_json(path, update):
+    """Read-modify-write a run directory's JSON file (manifest, references) under the run's lock.
+
+    ``update(current) -> new``; an absent or unreadable file reads as ``{}``.
+    """
+    path = Path(path)
+    with locked(path.parent):
+        try:
+            current = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+        except json.JSONDecodeError:
+            current = {}
+        new = update(current)
+        atomic_write_text(path, json.dumps(new, indent=1, sort_keys=False, default=json_default))
+    return new

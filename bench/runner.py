@@ -30,7 +30,6 @@ from oracle.errors import ConfigError, SamplerError, SceneError
 from oracle.io.files import (
     atomic_save_npz,
     atomic_write_text,
-    json_default,
     now_iso,
     versions,
 )
@@ -40,7 +39,13 @@ from .cluster import run_on_cluster, write_files
 from .config import parse_checkpoints, parse_seeds
 from .layout import RunLayout
 from .metrics import compute_metrics, noise_floor, rel_l1, rel_l2
-from .results import COLUMNS, append_rows, check_header, completed_runs, locked
+from .results import (
+    COLUMNS,
+    append_rows,
+    check_header,
+    completed_runs,
+    update_json,
+)
 
 __all__ = [
     "SceneSource",
@@ -415,21 +420,6 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
 # -- manifest and references.json ---------------------------------------------------------------------------------
 
 
-def _dumps(obj):
-    return json.dumps(obj, indent=1, sort_keys=False, default=json_default)
-
-
-def _update_json(path, update):
-    with locked(path.parent):
-        try:
-            current = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
-        except json.JSONDecodeError:
-            current = {}
-        new = update(current)
-        atomic_write_text(path, _dumps(new))
-    return new
-
-
 def _git_revision():
     try:
         res = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
@@ -595,7 +585,7 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
             }
         return current
 
-    _update_json(layout.references, add_refs)
+    update_json(layout.references, add_refs)
     started = now_iso()
     invocation = {
         "invocation": f"{socket.gethostname()}:{os.getpid()}:{time.time_ns()}",
@@ -630,7 +620,7 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
         return {"toolkit": stamps["toolkit"], "versions": stamps, **invocation,
                 "references": refs, "history": history}
 
-    _update_json(layout.manifest, add_manifest)
+    update_json(layout.manifest, add_manifest)
 
     done = completed_runs(layout.root, checkpoints) if resume else set()
     tasks, skipped = [], 0
@@ -704,7 +694,7 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
     finally:
         bar.close()
         end = now_iso()
-        _update_json(layout.manifest, lambda m: _finish_manifest(m, invocation["invocation"], end, status))
+        update_json(layout.manifest, lambda m: _finish_manifest(m, invocation["invocation"], end, status))
     return RunSummary(layout.root, len(tasks), skipped, len(failures), failures)
 
 
