@@ -298,16 +298,16 @@ class AdaptiveSppSampler(Sampler):
         self._adaptive_passes(int(max_evals))
 
     def _first_passes(self, max_evals):
-        take = min(int(max_evals), self.oracle.remaining, self._order.size - self._pos)
         left = self.oracle.samples_remaining
         if left is not None and self.noisy:
             per = self._samples_per_pass() * self.min_passes
-            take = min(take, left // per) if per > 0 else take
-        if take <= 0:
+            max_evals = min(int(max_evals), left // per) if per > 0 else max_evals
+        rows, cols = self._next_in_order(self._order, self._pos, max_evals)
+        if rows.size == 0:
             return
-        flat = self._order[self._pos:self._pos + take]
+        flat = self._order[self._pos:self._pos + rows.size]
         self._bring_to(flat, np.full(flat.size, self.min_passes, np.int64))
-        self._pos += take
+        self._pos += rows.size
         if self._pos >= self._order.size:
             self.stage_marks["end_min_passes"] = int(self.oracle.n_evaluated)
             if self.noisy:
