@@ -18,6 +18,7 @@ import numpy as np
 from ..core import BudgetExceeded, OracleError, PixelOracle, Reference
 from ..io.files import atomic_save_npz
 from ..stats import LUMA_709_F64, ci_half_width, derive_seed, doubling_levels
+from .variant import renderer_version
 
 __all__ = ["LiveMitsubaOracle", "primary_ids", "trace_pixels", "scene_parts"]
 
@@ -376,7 +377,6 @@ class LiveMitsubaOracle(PixelOracle):
         self.batch_samples = int(batch_samples)
         if self.batch_samples < 1:
             raise OracleError(f"batch_samples must be >= 1, got {batch_samples}")
-        import mitsuba as mi
 
         # The base class needs a Reference; this one carries only shape, lines and
         # metadata. Its (zero) radiance is never returned: every value is traced.
@@ -384,7 +384,7 @@ class LiveMitsubaOracle(PixelOracle):
             np.zeros((H, W, 3), np.float32),
             lines=lines,
             meta={**(meta or {}), "spp": self.spp,
-                  "renderer": f"mitsuba {mi.__version__} {self._tracer.variant} (live)"},
+                  "renderer": f"{renderer_version(self._tracer.variant)} (live)"},
         )
         super().__init__(placeholder, budget=budget)
         self.seed = int(seed)

@@ -10,6 +10,7 @@ import numpy as np
 from ..noisy import NoisyStack
 from ..stats import derive_seed
 from .live import primary_ids, scene_parts
+from .variant import renderer_version
 
 __all__ = ["render_stack"]
 
@@ -131,7 +132,7 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
                                    seed=derive_seed(seed, 1 << 30)), np.float32)[..., :3]
         rr, cc = np.divmod(np.arange(H * W), W)
         ids = primary_ids(mscene, rr, cc, sensor=sensor, id_table=table).reshape(H, W)
-        meta["renderer"] = f"mitsuba {mi.__version__} {mi.variant()}"
+        meta["renderer"] = renderer_version(mi.variant())
     t_ref = time.perf_counter() - t0
     if progress:
         print(f"render_stack: reference at {reference_spp} spp, {t_ref:.2f} s", file=sys.stderr)

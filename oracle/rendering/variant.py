@@ -48,8 +48,8 @@ def variant():
     return chosen
 
 
-def renderer_version():
-    """E.g. ``'mitsuba 3.9.1 llvm_ad_rgb'``."""
+def renderer_version(name=None):
+    """E.g. ``'mitsuba 3.9.1 llvm_ad_rgb'``: of the variant ``name``, by default the one :func:`variant` selects."""
     import mitsuba as mi
 
-    return f"mitsuba {mi.__version__} {variant()}"
+    return f"mitsuba {mi.__version__} {name or variant()}"
