@@ -208,7 +208,7 @@ def _type_name(node):
     return str(node.type).rsplit(".", 1)[-1]
 
 
-def _node_dict(mi, state, idx, *, refs=True):
+def _node_dict(state, idx, *, refs=True):
     """A ``mi.load_dict`` dict of a parsed node (references dropped when ``refs`` is False)."""
     node = state.nodes[idx]
     d = {"type": node.props.plugin_name()}
@@ -218,7 +218,7 @@ def _node_dict(mi, state, idx, *, refs=True):
         if kind == "ResolvedReference":
             if refs:
                 child = state.nodes[int(value.index())]
-                d[names.get(_type_name(child), name)] = _node_dict(mi, state, int(value.index()))
+                d[names.get(_type_name(child), name)] = _node_dict(state, int(value.index()))
             continue
         if kind == "Reference":
             continue
@@ -335,13 +335,13 @@ def _shape_geometry(mi, shape, to_world_extra, pixels_per_unit):
         f = np.array(params["faces"], np.int64).reshape(-1, 3)
         if to_world_extra is not None:
             v = v @ to_world_extra[:3, :3].T + to_world_extra[:3, 3]
-        return v.astype(np.float32), f, None
+        return v.astype(np.float32), f
     if kind is not None and "to_world" in params:
         m = np.array(params["to_world"].matrix, np.float64).reshape(4, 4)
         if to_world_extra is not None:
             m = to_world_extra @ m
         v, f = tess.tessellate(kind, m, pixels_per_unit=pixels_per_unit)
-        return v, f, kind
+        return v, f
     return None
 
 
@@ -421,13 +421,13 @@ def load_xml(path, *, work_shape=None, pixels=None, sensor=None, defines=None):
                 props.set_id(name)
                 taken.add(name)
         # Instantiation replaces references by objects in the tree: read what is needed before.
-        sensor_dict = _node_dict(mi, state, sensors[index])
+        sensor_dict = _node_dict(state, sensors[index])
         groups = {}
         for i in shape_nodes:
             node = state.nodes[i]
             if node.props.plugin_name() == "instance":
-                groups[node.props.id()] = _group_children(mi, state, node)
-        wrapper = _wrapping_integrator(state, top, mi)
+                groups[node.props.id()] = _group_children(state, node)
+        wrapper = _wrapping_integrator(state, top)
         files = [str(f) for f in state.files]
         try:
             scene = P.instantiate(cfg, state)
@@ -471,7 +471,7 @@ def load_xml(path, *, work_shape=None, pixels=None, sensor=None, defines=None):
                 fallback_kinds.append(f"{sid} ({what})")
                 objs.append(SceneObject(sid, np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64)))
                 continue
-            v, f, _ = geom
+            v, f = geom
             objs.append(SceneObject(sid, v, f, None, None, False))
         desc.tessellate_s = time.perf_counter() - t0
 
@@ -506,7 +506,7 @@ def load_xml(path, *, work_shape=None, pixels=None, sensor=None, defines=None):
     return desc
 
 
-def _group_children(mi, state, node):
+def _group_children(state, node):
     """Load-dicts (materials dropped) of the shapes in an instance's shapegroup, read from the parsed tree."""
     out = []
     for g in _children(state, node):
@@ -514,7 +514,7 @@ def _group_children(mi, state, node):
             continue
         for c in _children(state, state.nodes[g]):
             if _type_name(state.nodes[c]) == "Shape":
-                out.append(_node_dict(mi, state, c, refs=False))
+                out.append(_node_dict(state, c, refs=False))
     return out
 
 
@@ -530,13 +530,13 @@ def _instance_geometry(mi, children, shape, ppu):
         geom = _shape_geometry(mi, obj, m, ppu)
         if geom is None:
             return None
-        v, f, _ = geom
+        v, f = geom
         vs.append(v)
         fs.append(f + n)
         n += len(v)
     if not vs:
         return None
-    return np.concatenate(vs).astype(np.float32), np.concatenate(fs), None
+    return np.concatenate(vs).astype(np.float32), np.concatenate(fs)
 
 
 def _plugin_of(mi, shape):
@@ -544,7 +544,7 @@ def _plugin_of(mi, shape):
     return name.lower() if name else type(shape).__name__
 
 
-def _wrapping_integrator(state, top, mi):
+def _wrapping_integrator(state, top):
     for i in top:
         node = state.nodes[i]
         if _type_name(node) == "Integrator" and node.props.plugin_name() in _WRAPPING:
