@@ -14,7 +14,8 @@ A worker that dies mid-task: the scheduler runs the task again elsewhere
 (up to ``distributed.scheduler.allowed-failures`` times, then the run gets
 ``status=error`` rows). Its rows are written once, when the one result comes
 back. If the dead worker held the only copy of a reference, the reference is
-scattered again and the runs that needed it are resubmitted.
+scattered again and the runs that needed it are resubmitted, including runs
+that had finished there but whose result had not yet reached the client.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import os
 import tempfile
 import uuid
+from concurrent.futures import CancelledError
 from pathlib import Path
 
 from oracle.errors import ConfigError
@@ -228,15 +230,22 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
         for fut in ac:
             task, attempt = pending.pop(fut)
             label, spec, seed = task
-            if fut.status == "finished":
-                rows, files = fut.result()
-            elif fut.status == "cancelled" and attempt < _MAX_RESUBMITS:
-                # Its reference was lost with a worker (scattered data is not recomputed): scatter it again.
-                submit(task, attempt + 1)
+            result, exc = None, None
+            try:
+                # Also waits out the scheduler's rerun of a run whose result was lost with a worker.
+                result = fut.result()
+            except CancelledError:
+                pass  # its reference was lost with a worker, and scattered data is not recomputed
+            except Exception as e:  # the run itself failed, on every worker the scheduler allowed
+                exc = e
+            if result is not None:
+                rows, files = result
+            elif exc is None and attempt < _MAX_RESUBMITS:
+                submit(task, attempt + 1)  # scattering its reference again
                 resubmitted += 1
                 continue
             else:
-                exc = fut.exception() if fut.status == "error" else RuntimeError(f"task {fut.status}")
+                exc = exc or RuntimeError(f"run cancelled {attempt + 1} times: its reference was lost with a worker")
                 rows, files = error_rows(label, spec, seed, exc), {}
             if bar is not None:
                 bar.set_postfix_str(workers_text(client))

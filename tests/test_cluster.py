@@ -409,6 +409,38 @@ def test_reference_lost_with_its_only_worker_is_scattered_again(client, control,
             assert a[m] == b[m], m
 
 
+def test_finished_run_whose_result_is_lost_with_every_worker_is_run_again(client, control, tiny_exr):
+    from oracle.io.exr import read_reference
+
+    ref = read_reference(tiny_exr)
+    local = {s: runner.run_one(ref, "random", s, (5, 20), scene="tiny") for s in (0, 1)}
+    got, out = [], {}
+
+    def finished_on_scheduler(dask_scheduler):
+        runs = {k: ts.state for k, ts in dask_scheduler.tasks.items() if str(k).startswith("dcm-bench-run-")}
+        return len(runs) == 2 and all(v == "memory" for v in runs.values())
+
+    def record(*a):
+        got.append(a)
+        if len(got) == 1:
+            # The other run has finished but its result has not reached the client; it and the only copies of
+            # the reference go with the workers.
+            wait_for(lambda: client.run_on_scheduler(finished_on_scheduler), "both runs finished")
+            for pid in client.run(os.getpid).values():
+                os.kill(pid, signal.SIGKILL)
+
+    out["resubmitted"] = cluster.run_on_cluster(
+        client, [("tiny", "random", 0), ("tiny", "random", 1)], {"tiny": (ref, "file")}, (5, 20),
+        record=record, error_rows=lambda *a: pytest.fail(f"error rows for {a}"))
+    assert out["resubmitted"] >= 1
+    assert sorted(a[2] for a in got) == [0, 1]
+    for label, spec, seed, rows, files in got:
+        assert [r["status"] for r in rows] == ["ok", "ok"]
+        for a, b in zip(local[seed], rows, strict=True):
+            for m in METRICS:
+                assert a[m] == b[m], m
+
+
 def test_scheduler_precedence():
     env = {cluster.ENV_ADDRESS: "tcp://127.0.0.1:8786"}
     assert cluster.scheduler_from_env(environ={}) == (None, None)
