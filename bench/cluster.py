@@ -204,8 +204,16 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
     def reference_future(label):
         fut = scattered.get(label)
         if fut is None or fut.status != "finished":
-            # Direct to a worker, not through the scheduler; other workers fetch it from there once.
-            scattered[label] = fut = client.scatter(references[label][0], hash=False, direct=None)
+            for tries in range(_MAX_RESUBMITS, -1, -1):
+                try:
+                    # Direct to a worker, not through the scheduler; other workers fetch it from there once.
+                    fut = client.scatter(references[label][0], hash=False, direct=None)
+                    break
+                except OSError:  # the worker chosen died since the scheduler last listed it
+                    if not tries:
+                        raise
+                    client.wait_for_workers(1, timeout=_timeout())
+            scattered[label] = fut
         return fut
 
     digests = {label: ref.digest() for label, (ref, _) in references.items()}
