@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
@@ -101,6 +102,11 @@ class DCMSampler(Sampler):
         Blocks whose boundary luminance range exceeds ``dense`` times the
         image mean are evaluated in full after their tests (see
         :meth:`_dense`; not in the paper); 0 = off.
+    peaks : float
+        Isolated peaks (see :meth:`_isolated_peaks`; not in the paper): an
+        elementary edge block whose ranking samples peak at more than
+        ``peaks`` times the brightest subdivision corner around it is
+        evaluated in full before the level's boundaries; 0 = off.
     order : {'contrast', 'random'}
         Order of edge blocks within an iteration (the paper does not say):
         by decreasing luminance range of their evaluated boundary pixels,
@@ -154,11 +160,14 @@ class DCMSampler(Sampler):
         "probe": Param(None, optional_flag()),
         "probe_lum": Param(2.0, number(min=0)),
         "dense": Param(10.0, number(min=0)),
+        "peaks": Param(2.0, number(min=0)),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
     # below, with a third of the oracle requests of 16 per chunk (the live oracle pays ~80 ms a request)
     _FIRST_ORDER_CHUNKS = 4
+    # an isolated peak is this many times its block's median sample (_isolated_peaks)
+    _PEAK_OVER_MEDIAN = 8.0
 
     # -- setup -----------------------------------------------------------------------
     def _setup(self):
@@ -551,6 +560,8 @@ class DCMSampler(Sampler):
             n = spacing_pixels(lv.r0, lv.r1, lv.c0, lv.c1, idx, lv.size // 2, self.shape[1], buf)
             yield self._new(buf[:n])
             idx = self._order(lv, idx)
+            if lv.size == self.block:
+                yield from self._dense(lv, idx[self._isolated_peaks(lv, idx)], floor=False, key="peaks")
         for part in np.array_split(idx, min(nch, idx.size)):
             yield from self._boundary_part(lv, part)
 
@@ -584,7 +595,47 @@ class DCMSampler(Sampler):
                 break
             sp //= 2
 
-    def _dense(self, lv, idx):
+    def _isolated_peaks(self, lv, idx):
+        """Elementary edge blocks whose ranking samples show a peak brighter than everything around the block.
+
+        Not in the paper. A star, a lamp or an emitter a pixel or two wide
+        inside an 8x8 block is seen, if at all, as a halo on a few of the
+        block's corners and boundary midpoints (Fig. 9 b), and without a
+        visible line nothing evaluates the block's interior before the whole
+        level's boundaries are done; by then the budget is gone, and in
+        linear error such features can be most of the image. A block is
+        taken when its samples' luminance range exceeds ``dense`` times the
+        image mean, their maximum is over :attr:`_PEAK_OVER_MEDIAN` times
+        their median, and over ``peaks`` times the brightest of the twelve
+        subdivision corners around the block: the edge of a large light or a
+        bright region has bright corners next to it and is left to the
+        elements. ``peaks=0`` turns it off.
+        """
+        k, pk = float(self.config["dense"]), float(self.config["peaks"])
+        if k <= 0 or pk <= 0 or idx.size == 0:
+            return np.zeros(idx.size, bool)
+        r0, r1 = lv.r0[idx].astype(np.int64), lv.r1[idx].astype(np.int64)
+        c0, c1 = lv.c0[idx].astype(np.int64), lv.c1[idx].astype(np.int64)
+        rm, cm = (r0 + r1) // 2, (c0 + c1) // 2
+        rr = np.stack([r0, r0, r0, rm, rm, r1, r1, r1])
+        cc = np.stack([c0, cm, c1, c0, c1, c0, cm, c1])
+        y = np.where(self._mask[rr, cc], self._luma(rr, cc), np.nan)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: blocks with no sample yet
+            mx = np.nanmax(y, axis=0)
+            rng_ = mx - np.nanmin(y, axis=0)
+            med = np.nanmedian(y, axis=0)
+        # the subdivision's corner grid (all evaluated): the 4x4 corners around each block, less its own 2x2
+        rows = np.unique(np.concatenate((lv.r0, lv.r1)))
+        cols = np.unique(np.concatenate((lv.c0, lv.c1)))
+        grid = np.pad(self._luma(rows[:, None], cols[None, :]), 1, constant_values=-np.inf)
+        win = np.lib.stride_tricks.sliding_window_view(grid, (4, 4))
+        w = win[np.searchsorted(rows, r0), np.searchsorted(cols, c0)].copy()
+        w[:, 1:3, 1:3] = -np.inf
+        ring = np.maximum(w.max(axis=(1, 2)), 0)
+        return (rng_ > k * self._ybar) & (mx > self._PEAK_OVER_MEDIAN * np.maximum(med, 0)) & (mx > pk * ring)
+
+    def _dense(self, lv, idx, *, floor=True, key="dense"):
         """Every pixel of tested edge blocks ``idx`` whose boundary luminance range exceeds ``dense`` times the image mean.
 
         Not in the paper. A lamp, a flame or a highlight a few pixels wide
@@ -598,7 +649,7 @@ class DCMSampler(Sampler):
             return
         rng_ = np.empty(idx.size)
         boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
-        sel = rng_ > k * self._ybar
+        sel = rng_ > (k * self._ybar if floor else -np.inf)
         idx, rng_ = idx[sel], rng_[sel]
         if idx.size == 0:
             return
@@ -610,7 +661,7 @@ class DCMSampler(Sampler):
         blk = np.repeat(np.arange(idx.size), n)
         off = np.arange(blk.size) - np.repeat(np.cumsum(n) - n, n)
         dr, dc = np.divmod(off, w[blk])
-        self._count(f"dense_{lv.size}", idx.size)
+        self._count(f"{key}_{lv.size}", idx.size)
         yield self._new((lv.r0[idx][blk] + dr) * W + lv.c0[idx][blk] + dc)
 
     def _quad_boundaries(self, lv, idx):
@@ -864,6 +915,6 @@ class DCMPaperSampler(DCMSampler):
     name = "dcm-paper"
     # dcm's declarations with the paper's values as defaults; the checks are dcm's own.
     _PAPER = {"noise_k": 0.0, "order": "random", "chunks": 1, "quads": "cross", "abs_tc": 0.0, "probe": False,
-              "dense": 0.0}
+              "dense": 0.0, "peaks": 0.0}
     params = {**DCMSampler.params,
               **{k: dataclasses.replace(DCMSampler.params[k], default=v) for k, v in _PAPER.items()}}

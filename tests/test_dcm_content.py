@@ -118,3 +118,41 @@ def test_blocks_around_a_lamp_are_evaluated_in_full():
     img2[:, 40:] = 0.6
     s2 = to_mark(img2, "end_8x8_boundaries")
     assert s2.counts["dense_8"] == 4
+
+
+def star_field(stars=((43, 45), (125, 66), (202, 179), (70, 205))):
+    # a dark, grainy sky (every 8x8 block an edge block by relative contrast) with stars of a
+    # 1.2-pixel Gaussian halo inside blocks, on no corner and no boundary midpoint
+    H = W = 256
+    v = 0.002 * np.random.default_rng(4).uniform(0.5, 1.5, (H, W))
+    rr, cc = np.mgrid[:H, :W]
+    for r, c in stars:
+        v += 1000.0 * np.exp(-((rr - r) ** 2 + (cc - c) ** 2) / (2 * 1.2**2))
+    return rgb(v), stars
+
+
+def test_isolated_stars_inside_blocks_are_found_before_the_level_ends():
+    img, stars = star_field()
+    n = img.shape[0] * img.shape[1] * 8 // 100
+    on = DCMSampler().bind(PixelOracle(Reference(img)), seed=0)
+    off = DCMSampler(peaks=0).bind(PixelOracle(Reference(img)), seed=0)
+    for s in (on, off):
+        s.run_to(n)
+        assert s.stage == "8x8_boundaries"  # both still in the first level's boundaries
+    assert all(on.oracle.mask[r, c] for r, c in stars)
+    assert not any(off.oracle.mask[r, c] for r, c in stars)
+    assert 4 <= on.counts["peaks_8"] <= 4 * len(stars) and "peaks_8" not in off.counts
+
+    def rel_l1(s):
+        return np.abs(s.reconstruct() - img).sum() / np.abs(img).sum()
+
+    assert rel_l1(on) < 0.01 and rel_l1(off) > 0.2
+
+
+def test_the_edge_of_a_large_light_is_not_an_isolated_peak():
+    img, _ = star_field(stars=())
+    img[100:124, 60:100] = 1000.0  # a 24x40 emitter, off the 8-pixel grid: its edge blocks have bright corners next to them
+    s = DCMSampler().bind(PixelOracle(Reference(img)), seed=0)
+    while "end_8x8_boundaries" not in s.stage_marks:
+        s.step(4096)
+    assert "peaks_8" not in s.counts
