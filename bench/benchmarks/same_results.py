@@ -9,13 +9,18 @@ Usage::
 The recorded baseline (``bench/benchmarks/baselines/office_museum.csv``) is the
 run ``dcm-bench run --scene office --scene museum --checkpoints 2,6,10,20``
 before the layout change; a change that means to alter results records a new
-one and says why in its commit.
+one and says why in its commit. Beside it, ``office_museum.references.json``
+holds the SHA-256 of the references it was scored against: a reference
+rendered anew on another machine need not match the recorded one to the last
+bit, and then no rel L1 can, so the check says that (exit 2) instead of
+listing every row. Re-record on your machine's references before a change.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import subprocess
 import sys
 import tempfile
@@ -26,6 +31,26 @@ from bench.results import ok_rows, read_results
 BASELINE = Path(__file__).with_name("baselines") / "office_museum.csv"
 COMMAND = ["run", "--scene", "office", "--scene", "museum", "--checkpoints", "2,6,10,20", "--no-report"]
 KEY = ("scene", "sampler", "seed", "checkpoint_pct")
+
+
+def _digests_path(baseline):
+    return Path(baseline).with_suffix(".references.json")
+
+
+def _digests(run_dir):
+    refs = json.loads((Path(run_dir) / "references.json").read_text(encoding="utf-8"))
+    return {scene: info.get("sha256") for scene, info in sorted(refs.items())}
+
+
+def reference_changes(run_dir, baseline=BASELINE):
+    """Scenes whose reference differs from the one the baseline was recorded on (none: comparable)."""
+    path = _digests_path(baseline)
+    if not path.is_file():
+        return []
+    want = json.loads(path.read_text(encoding="utf-8"))
+    got = _digests(run_dir)
+    return [f"{scene}: reference sha256 {str(got.get(scene))[:12]}, recorded on {str(sha)[:12]}"
+            for scene, sha in sorted(want.items()) if got.get(scene) != sha]
 
 
 def _rows(run_dir):
@@ -61,8 +86,15 @@ def main(argv=None):
             w.writerow([*KEY, "rel_l1"])
             for k in sorted(rows):
                 w.writerow([*k, rows[k]])
-        print(f"recorded {len(rows)} rows in {args.record}")
+        _digests_path(args.record).write_text(json.dumps(_digests(run_dir), indent=1) + "\n", encoding="utf-8")
+        print(f"recorded {len(rows)} rows in {args.record} (and its references' sha256 beside it)")
         return 0
+    changed = reference_changes(run_dir, args.baseline)
+    if changed:
+        print("\n".join(changed))
+        print("NOT COMPARABLE: the references differ from those of the baseline (rendered on another machine?); "
+              "record a baseline here with --record before the change")
+        return 2
     diffs = compare(run_dir, args.baseline)
     n = sum(1 for _ in open(args.baseline)) - 1
     if diffs:
