@@ -168,6 +168,8 @@ class DCMSampler(Sampler):
     _FIRST_ORDER_CHUNKS = 4
     # an isolated peak is this many times its block's median sample (_isolated_peaks)
     _PEAK_OVER_MEDIAN = 8.0
+    # isolated peaks take at most this share of the pixels evaluated before them, strongest first
+    _PEAKS_SHARE = 0.25
 
     # -- setup -----------------------------------------------------------------------
     def _setup(self):
@@ -561,7 +563,8 @@ class DCMSampler(Sampler):
             yield self._new(buf[:n])
             idx = self._order(lv, idx)
             if lv.size == self.block:
-                yield from self._dense(lv, idx[self._isolated_peaks(lv, idx)], floor=False, key="peaks")
+                yield from self._dense(lv, idx[self._isolated_peaks(lv, idx)], floor=False, key="peaks",
+                                       cap=self._PEAKS_SHARE * self.oracle.n_evaluated)
         for part in np.array_split(idx, min(nch, idx.size)):
             yield from self._boundary_part(lv, part)
 
@@ -633,9 +636,15 @@ class DCMSampler(Sampler):
         w = win[np.searchsorted(rows, r0), np.searchsorted(cols, c0)].copy()
         w[:, 1:3, 1:3] = -np.inf
         ring = np.maximum(w.max(axis=(1, 2)), 0)
-        return (rng_ > k * self._ybar) & (mx > self._PEAK_OVER_MEDIAN * np.maximum(med, 0)) & (mx > pk * ring)
+        ok = (rng_ > k * self._ybar) & (mx > self._PEAK_OVER_MEDIAN * np.maximum(med, 0)) & (mx > pk * ring)
+        if self._noise is not None and ok.any():
+            # a firefly is a peak of one half-render only: its own standard error is as large as it is
+            at = np.nanargmax(np.where(np.isnan(y), -np.inf, y), axis=0)
+            sig = self._sig[rr[at, np.arange(idx.size)], cc[at, np.arange(idx.size)]]
+            ok &= (mx - med) > np.maximum(self._noise_k * np.sqrt(2) * sig, self._noise_threshold(lv, idx))
+        return ok
 
-    def _dense(self, lv, idx, *, floor=True, key="dense"):
+    def _dense(self, lv, idx, *, floor=True, key="dense", cap=None):
         """Every pixel of tested edge blocks ``idx`` whose boundary luminance range exceeds ``dense`` times the image mean.
 
         Not in the paper. A lamp, a flame or a highlight a few pixels wide
@@ -658,6 +667,9 @@ class DCMSampler(Sampler):
         h = (lv.r1[idx] - lv.r0[idx] + 1).astype(np.int64)
         w = (lv.c1[idx] - lv.c0[idx] + 1).astype(np.int64)
         n = h * w
+        if cap is not None:
+            keep = max(1, int(np.searchsorted(np.cumsum(n), cap, side="right")))
+            idx, h, w, n = idx[:keep], h[:keep], w[:keep], n[:keep]
         blk = np.repeat(np.arange(idx.size), n)
         off = np.arange(blk.size) - np.repeat(np.cumsum(n) - n, n)
         dr, dc = np.divmod(off, w[blk])

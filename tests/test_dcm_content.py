@@ -156,3 +156,17 @@ def test_the_edge_of_a_large_light_is_not_an_isolated_peak():
     while "end_8x8_boundaries" not in s.stage_marks:
         s.step(4096)
     assert "peaks_8" not in s.counts
+
+
+def test_isolated_peaks_take_at_most_a_quarter_of_the_pixels_evaluated_before_them():
+    rng = np.random.default_rng(7)
+    stars = [(8 * int(r) + 3, 8 * int(c) + 5) for r, c in zip(rng.integers(1, 31, 60), rng.integers(1, 31, 60))]
+    img, _ = star_field(stars=stars)
+    s = DCMSampler().bind(PixelOracle(Reference(img)), seed=0)
+    s.run_to(img.shape[0] * img.shape[1] // 10)
+    before = s.stage_marks["end_subdivision"] + 2 * 32 * 33  # corners, then every block's boundary midpoints
+    assert 1 <= s.counts["peaks_8"] <= DCMSampler._PEAKS_SHARE * before / 64 + 1
+    many = DCMSampler()
+    many._PEAKS_SHARE = 1.0
+    many.bind(PixelOracle(Reference(img)), seed=0).run_to(img.shape[0] * img.shape[1] // 10)
+    assert many.counts["peaks_8"] > 2 * s.counts["peaks_8"]
