@@ -612,7 +612,10 @@ class DCMSampler(Sampler):
         their median, and over ``peaks`` times the brightest of the twelve
         subdivision corners around the block: the edge of a large light or a
         bright region has bright corners next to it and is left to the
-        elements. ``peaks=0`` turns it off.
+        elements. The blocks taken are evaluated strongest first, up to
+        :attr:`_PEAKS_SHARE` of the pixels evaluated so far: on a small image
+        full of highlights they would otherwise be the whole budget.
+        ``peaks=0`` turns it off.
         """
         k, pk = float(self.config["dense"]), float(self.config["peaks"])
         if k <= 0 or pk <= 0 or idx.size == 0:
@@ -636,13 +639,7 @@ class DCMSampler(Sampler):
         w = win[np.searchsorted(rows, r0), np.searchsorted(cols, c0)].copy()
         w[:, 1:3, 1:3] = -np.inf
         ring = np.maximum(w.max(axis=(1, 2)), 0)
-        ok = (rng_ > k * self._ybar) & (mx > self._PEAK_OVER_MEDIAN * np.maximum(med, 0)) & (mx > pk * ring)
-        if self._noise is not None and ok.any():
-            # a firefly is a peak of one half-render only: its own standard error is as large as it is
-            at = np.nanargmax(np.where(np.isnan(y), -np.inf, y), axis=0)
-            sig = self._sig[rr[at, np.arange(idx.size)], cc[at, np.arange(idx.size)]]
-            ok &= (mx - med) > np.maximum(self._noise_k * np.sqrt(2) * sig, self._noise_threshold(lv, idx))
-        return ok
+        return (rng_ > k * self._ybar) & (mx > self._PEAK_OVER_MEDIAN * np.maximum(med, 0)) & (mx > pk * ring)
 
     def _dense(self, lv, idx, *, floor=True, key="dense", cap=None):
         """Every pixel of tested edge blocks ``idx`` whose boundary luminance range exceeds ``dense`` times the image mean.
