@@ -648,7 +648,10 @@ class DCMSampler(Sampler):
         holds much of the image's linear error, and its block's quads wait
         for the whole level to finish before they are refined; such a block
         is evaluated in full right after its simplicity tests, strongest
-        first. 0 turns it off.
+        first. 0 turns it off (isolated peaks too). ``floor=False`` takes every
+        block of ``idx`` (the isolated peaks, chosen by their own test),
+        ``cap`` stops after that many pixels (at least one block), and
+        ``key`` names the count.
         """
         k = float(self.config["dense"])
         if k <= 0 or idx.size == 0:
