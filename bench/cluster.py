@@ -35,6 +35,8 @@ ENV_ADDRESS = "DASK_SCHEDULER_ADDRESS"
 
 # Resubmissions of one run after its reference was lost with a worker.
 _MAX_RESUBMITS = 3
+# Retries of one scatter whose chosen worker died before it arrived.
+_SCATTER_RETRIES = 3
 
 
 def scheduler_from_env(scheduler=None, scheduler_file=None, *, environ=None):
@@ -204,7 +206,7 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
     def reference_future(label):
         fut = scattered.get(label)
         if fut is None or fut.status != "finished":
-            for tries in range(_MAX_RESUBMITS, -1, -1):
+            for tries in range(_SCATTER_RETRIES, -1, -1):
                 try:
                     # Direct to a worker, not through the scheduler; other workers fetch it from there once.
                     fut = client.scatter(references[label][0], hash=False, direct=None)

@@ -37,7 +37,7 @@ from ._kernels import (
     simplicity_batch,
     spacing_pixels,
 )
-from .blocks import corner_flat, elementary_level, quad_level, subdivision_levels
+from .blocks import corner_flat, elementary_level, lattice, quad_level, subdivision_levels
 from .contour import LUMA
 from .elements import EDGE, LAZY, SMOOTH
 from .tests_simplicity import tangent_difference
@@ -631,12 +631,12 @@ class DCMSampler(Sampler):
             mx = np.nanmax(y, axis=0)
             rng_ = mx - np.nanmin(y, axis=0)
             med = np.nanmedian(y, axis=0)
-        # the subdivision's corner grid (all evaluated): the 4x4 corners around each block, less its own 2x2
-        rows = np.unique(np.concatenate((lv.r0, lv.r1)))
-        cols = np.unique(np.concatenate((lv.c0, lv.c1)))
+        # the elementary level's corner lattice (all evaluated, blocks in raster order): the 4x4 corners
+        # around each block, less its own 2x2
+        rows, cols = lattice(self.shape[0], self.block), lattice(self.shape[1], self.block)
         grid = np.pad(self._luma(rows[:, None], cols[None, :]), 1, constant_values=-np.inf)
         win = np.lib.stride_tricks.sliding_window_view(grid, (4, 4))
-        w = win[np.searchsorted(rows, r0), np.searchsorted(cols, c0)].copy()
+        w = win[np.divmod(idx, cols.size - 1)].copy()
         w[:, 1:3, 1:3] = -np.inf
         ring = np.maximum(w.max(axis=(1, 2)), 0)
         return (rng_ > k * self._ybar) & (mx > self._PEAK_OVER_MEDIAN * np.maximum(med, 0)) & (mx > pk * ring)
@@ -658,8 +658,9 @@ class DCMSampler(Sampler):
             return
         rng_ = np.empty(idx.size)
         boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
-        sel = rng_ > (k * self._ybar if floor else -np.inf)
-        idx, rng_ = idx[sel], rng_[sel]
+        if floor:
+            sel = rng_ > k * self._ybar
+            idx, rng_ = idx[sel], rng_[sel]
         if idx.size == 0:
             return
         idx = idx[np.argsort(-rng_, kind="stable")]
