@@ -358,15 +358,47 @@ def paint_bilinear(img, r0, r1, c0, c1, values):
 
 
 @njit(cache=True)
+def paint_coons(img, r0, r1, c0, c1, seq):
+    """Coons patch of the block's boundary sequence: bilinear in the corners when only they are known.
+
+    The sum of the linear interpolants between opposite sides less the
+    bilinear patch of the corners; it equals the boundary on the boundary.
+    """
+    h = r1 - r0
+    w = c1 - c0
+    P = 2 * (h + w)
+    for r in range(r0 + 1, r1):
+        a = (r - r0) / h
+        kl = (2 * w + h + (r1 - r)) % P
+        kr = w + (r - r0)
+        for c in range(c0 + 1, c1):
+            b = (c - c0) / w
+            kt = c - c0
+            kb = w + h + (c1 - c)
+            for ch in range(3):
+                corners = ((1.0 - a) * ((1.0 - b) * seq[0, ch] + b * seq[w, ch])
+                           + a * ((1.0 - b) * seq[2 * w + h, ch] + b * seq[w + h, ch]))
+                img[r, c, ch] = ((1.0 - a) * seq[kt, ch] + a * seq[kb, ch]
+                                 + (1.0 - b) * seq[kl, ch] + b * seq[kr, ch] - corners)
+    for k in range(P):
+        rr, cc = pixel_at(r0, r1, c0, c1, k)
+        for ch in range(3):
+            img[rr, cc, ch] = seq[k, ch]
+
+
+@njit(cache=True)
 def corners_known(mask, r0, r1, c0, c1):
     return mask[r0, c0] and mask[r0, c1] and mask[r1, c0] and mask[r1, c1]
 
 
 @njit(cache=True)
-def paint_level(img, r0s, r1s, c0s, c1s, kinds, ldds, poffs, prior, values, mask, h, max_p, skip):
+def paint_level(img, r0s, r1s, c0s, c1s, kinds, ldds, poffs, prior, values, mask, h, max_p, skip, coons=False):
     """Paint every block of a level whose four corners are evaluated.
 
-    Smooth blocks are bilinear in their corners; edge and lazy blocks get the
+    Smooth blocks are bilinear in their corners (``coons``: the Coons patch
+    of their boundary, evaluated pixels and linear interpolation between
+    them along the contour, which is bilinear when only the corners are
+    known); edge and lazy blocks get the
     oriented element of their current boundary (lazy blocks keep the LDD
     stored in ``ldds``; edge blocks use the LDD of their current boundary).
     Blocks with ``skip`` set are covered by a finer level and not painted.
@@ -384,11 +416,17 @@ def paint_level(img, r0s, r1s, c0s, c1s, kinds, ldds, poffs, prior, values, mask
         if not corners_known(mask, r0, r1, c0, c1):
             continue
         n += 1
-        if kinds[b] == 0:
+        if kinds[b] == 0 and not coons:
             paint_bilinear(img, r0, r1, c0, c1, values)
             continue
         P = perimeter(r0, r1, c0, c1)
         nk = gather_boundary(r0, r1, c0, c1, values, mask, prior, poffs[b], seq, known)
+        if kinds[b] == 0:
+            if nk <= 4 or r1 - r0 < 2 or c1 - c0 < 2:
+                paint_bilinear(img, r0, r1, c0, c1, values)
+            else:
+                paint_coons(img, r0, r1, c0, c1, seq)
+            continue
         j = ldds[b]
         if j < 0:
             luminance_seq(seq, P, sy)

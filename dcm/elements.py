@@ -13,7 +13,7 @@ import numpy as np
 
 from . import _kernels as K
 
-__all__ = ["SMOOTH", "EDGE", "LAZY", "element_image", "bilinear_image"]
+__all__ = ["SMOOTH", "EDGE", "LAZY", "element_image", "bilinear_image", "coons_image"]
 
 #: block kinds stored in the level tables
 SMOOTH, EDGE, LAZY = 0, 1, 2
@@ -58,12 +58,26 @@ def element_image(values, mask, r0, r1, c0, c1, *, ldd=None, h=8):
     return img
 
 
-def bilinear_image(values, mask, r0, r1, c0, c1):
-    """Bilinear patch of one block from its corners, painted over a copy of ``values``."""
+def bilinear_image(values, mask, r0, r1, c0, c1, *, coons=False):
+    """Bilinear patch of one smooth block from its corners, painted over a copy of ``values``.
+
+    With ``coons=True`` the block gets the Coons patch of its boundary
+    instead: the linear interpolants between opposite sides, less the
+    bilinear patch of the corners, from the evaluated boundary pixels and
+    linear interpolation between them along the contour. It is the bilinear
+    patch when only the corners are evaluated, and reproduces any function
+    linear along rows or along columns from its boundary.
+    """
     values = np.ascontiguousarray(values, np.float32)
     arr = _block_arrays(values.shape[:2], r0, r1, c0, c1)
     img = values.copy()
+    P = 2 * ((r1 - r0) + (c1 - c0))
     K.paint_level(img, *arr, np.array([SMOOTH], np.int8), np.array([-1], np.int8), np.array([-1], np.int32),
-                  np.zeros((1, 3), np.float32), values, np.ascontiguousarray(mask, np.bool_), 8, 4,
-                  np.zeros(1, np.bool_))
+                  np.zeros((1, 3), np.float32), values, np.ascontiguousarray(mask, np.bool_), 8, P,
+                  np.zeros(1, np.bool_), bool(coons))
     return img
+
+
+def coons_image(values, mask, r0, r1, c0, c1):
+    """The Coons patch of one smooth block's boundary; see :func:`bilinear_image`."""
+    return bilinear_image(values, mask, r0, r1, c0, c1, coons=True)

@@ -107,6 +107,16 @@ class DCMSampler(Sampler):
         elementary edge block whose ranking samples peak at more than
         ``peaks`` times the brightest subdivision corner around it is
         evaluated in full before the level's boundaries; 0 = off.
+    fill : {'coons', 'bilinear'}
+        Smooth blocks (not in the paper, which paints them bilinear in their
+        corners, Section 3.3): ``'coons'`` paints the Coons patch of the
+        block's boundary, so the pixels its neighbours evaluated on the shared
+        sides are used (bilinear when only the corners are evaluated).
+    centres : bool
+        Evaluate the centre of every elementary edge block right after the
+        ranking pass and paint untested edge blocks as their quads (see
+        :meth:`_centres`; not in the paper). Off by default: it trades rel L1
+        at low budgets for FLIP (README, "DCM on content it was not tuned to").
     order : {'contrast', 'random'}
         Order of edge blocks within an iteration (the paper does not say):
         by decreasing luminance range of their evaluated boundary pixels,
@@ -161,6 +171,8 @@ class DCMSampler(Sampler):
         "probe_lum": Param(2.0, number(min=0)),
         "dense": Param(10.0, number(min=0)),
         "peaks": Param(2.0, number(min=0)),
+        "fill": Param("coons", choice("coons", "bilinear")),
+        "centres": Param(False, flag()),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -565,6 +577,8 @@ class DCMSampler(Sampler):
             if lv.size == self.block:
                 yield from self._dense(lv, idx[self._isolated_peaks(lv, idx)], floor=False, key="peaks",
                                        cap=self._PEAKS_SHARE * self.oracle.n_evaluated)
+                if self.config["centres"]:
+                    yield self._new(self._centres(lv, idx))
         for part in np.array_split(idx, min(nch, idx.size)):
             yield from self._boundary_part(lv, part)
 
@@ -597,6 +611,21 @@ class DCMSampler(Sampler):
             if last:
                 break
             sp //= 2
+
+    def _centres(self, lv, idx):
+        """Flat indices of the centres of blocks ``idx`` (``centres``; not in the paper).
+
+        The centre is the corner the four quads share and the middle of the
+        inner cross (Fig. 9 e), so a complex block needs it anyway. With it and
+        the ranking samples (Fig. 9 b) an edge block has the corners of its
+        four quads, and until its tests it is painted as those quads
+        (:meth:`_paint`) instead of one element through eight boundary samples:
+        a lattice at half the block spacing over every edge block, which FLIP
+        rewards on texture, paid for by one pixel a block before the slices.
+        """
+        rc = (lv.r0[idx].astype(np.int64) + lv.r1[idx]) // 2
+        cc = (lv.c0[idx].astype(np.int64) + lv.c1[idx]) // 2
+        return rc * self.shape[1] + cc
 
     def _isolated_peaks(self, lv, idx):
         """Elementary edge blocks whose ranking samples show a peak brighter than everything around the block.
@@ -894,9 +923,13 @@ class DCMSampler(Sampler):
 
     def _paint(self, img, lv, skip):
         paint_level(img, lv.r0, lv.r1, lv.c0, lv.c1, lv.kind, lv.ldd, lv.poff, lv.prior, self._vals,
-                    self._mask, self.h, lv.max_perimeter, skip)
-        if lv.size >= 2 and lv.complex.any():
-            paint_split(img, lv.r0, lv.r1, lv.c0, lv.c1, lv.kind, lv.complex, skip, lv.size // 2, self._vals,
+                    self._mask, self.h, lv.max_perimeter, skip, self.config["fill"] == "coons")
+        split = lv.complex
+        if self.config["centres"] and lv.size == self.block:
+            # untested edge blocks with their centres (_centres) go as their quads too
+            split = lv.complex | ((lv.kind != SMOOTH) & ~lv.tested)
+        if lv.size >= 2 and split.any():
+            paint_split(img, lv.r0, lv.r1, lv.c0, lv.c1, lv.kind, split, skip, lv.size // 2, self._vals,
                         self._mask, self.h, lv.max_perimeter)
 
     def _paint_tree(self, img):
@@ -928,6 +961,6 @@ class DCMPaperSampler(DCMSampler):
     name = "dcm-paper"
     # dcm's declarations with the paper's values as defaults; the checks are dcm's own.
     _PAPER = {"noise_k": 0.0, "order": "random", "chunks": 1, "quads": "cross", "abs_tc": 0.0, "probe": False,
-              "dense": 0.0, "peaks": 0.0}
+              "dense": 0.0, "peaks": 0.0, "fill": "bilinear"}
     params = {**DCMSampler.params,
               **{k: dataclasses.replace(DCMSampler.params[k], default=v) for k, v in _PAPER.items()}}

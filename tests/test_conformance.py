@@ -14,7 +14,8 @@ from oracle import PixelOracle
 
 # Slow reconstructors are exercised on a smaller image; their cost grows fast with size.
 _SLOW = ("fsr", "biharmonic")
-ALL_SPECS = registry.list_specs()
+# settings that change DCM's schedule or painting and are off by default go through the suite as well
+ALL_SPECS = registry.list_specs() + ["dcm[centres=true]", "dcm[fill=bilinear]"]
 
 
 def _shape_for(spec):

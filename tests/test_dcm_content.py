@@ -170,3 +170,50 @@ def test_isolated_peaks_take_at_most_a_quarter_of_the_pixels_evaluated_before_th
     many._PEAKS_SHARE = 1.0
     many.bind(PixelOracle(Reference(img)), seed=0).run_to(img.shape[0] * img.shape[1] // 10)
     assert many.counts["peaks_8"] > 2 * s.counts["peaks_8"]
+
+
+def hats_on_a_ramp(H=57, W=57, a=0.6):
+    # a column ramp (every 8x8 block an edge block by contrast) plus, in every block, a tensor-product hat
+    # peaking at its centre: bilinear in each of the block's quads, invisible to its corners and midpoints
+    r, c = np.mgrid[:H, :W]
+    dr = np.abs(r % 8 - 4) / 4.0
+    dc = np.abs(c % 8 - 4) / 4.0
+    return rgb(1.0 + 0.1 * c + a * (1 - dr) * (1 - dc))
+
+
+def run_until_centres(img, **params):
+    s = DCMSampler(**params).bind(PixelOracle(Reference(img)), seed=0)
+    centres = None
+    while True:
+        s.step(8)
+        if s._levels:
+            lv = s._levels[0]
+            centres = ((lv.r0 + lv.r1) // 2, (lv.c0 + lv.c1) // 2)
+            if s._mask[centres].all():
+                return s, centres
+
+
+def test_edge_block_centres_make_every_untested_block_its_quads():
+    img = hats_on_a_ramp()
+    s, _ = run_until_centres(img, centres=True)
+    lv = s._levels[0]
+    assert (lv.kind != SMOOTH).all()
+    out = s.reconstruct()
+    untested = np.zeros(img.shape[:2], bool)
+    for b in np.nonzero(~lv.tested & ~lv.complex)[0]:
+        untested[lv.r0[b]:lv.r1[b] + 1, lv.c0[b]:lv.c1[b] + 1] = True
+    assert untested.mean() > 0.5
+    # the quads' elements follow each hat (exact along the axes; a quadratic error of 0.1 a along a diagonal LDD)
+    np.testing.assert_allclose(out[untested], img[untested], atol=0.15 * 0.6)
+    # at the same count without centres the elements through the boundary miss the hats
+    off = DCMSampler().bind(PixelOracle(Reference(img)), seed=0)
+    off.run_to(s.oracle.n_evaluated)
+    err_on = np.abs(out - img).mean()
+    err_off = np.abs(off.reconstruct() - img).mean()
+    assert err_off > 0.05 and err_on < 0.25 * err_off
+
+
+def test_centres_are_off_by_default_and_in_dcm_paper():
+    assert DCMSampler().config["centres"] is False
+    assert registry.make_sampler("dcm-paper").config["centres"] is False
+    assert registry.make_sampler("dcm-paper").config["fill"] == "bilinear"

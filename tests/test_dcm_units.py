@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dcm.contour import boundary_pixels, boundary_values
-from dcm.elements import bilinear_image, element_image
+from dcm.elements import bilinear_image, coons_image, element_image
 from dcm.ldd import discrepancies, least_discrepancy_direction
 from dcm.tests_simplicity import object_test, tangent_difference, zero_order
 
@@ -174,3 +174,37 @@ def test_tangent_difference():
     assert m == pytest.approx(np.pi / 4)
     # an unknown tangent (NaN) does not contribute
     assert tangent_difference([0, 4], [np.nan, np.nan], [4, 8], [4, 7]) == pytest.approx(np.pi / 4)
+
+
+def test_coons_patch_is_bilinear_when_only_the_corners_are_evaluated(ramp):
+    rng = np.random.default_rng(3)
+    img = rng.uniform(0.1, 2.0, (9, 12, 3)).astype(np.float32)
+    mask = np.zeros((9, 12), bool)
+    mask[[0, 0, 8, 8], [0, 11, 0, 11]] = True
+    np.testing.assert_allclose(coons_image(img, mask, 0, 8, 0, 11), bilinear_image(img, mask, 0, 8, 0, 11),
+                               atol=1e-6)
+
+
+def test_coons_patch_reproduces_a_texture_along_the_columns_from_the_boundary():
+    # f(r, c) = a(c) (1 + 0.1 r): linear along every column, so the Coons patch of the exact boundary is f
+    c = np.arange(12)
+    a = 1.0 + 0.5 * np.sin(c * np.pi / 3)
+    r = np.arange(9)[:, None]
+    img = np.repeat(((1.0 + 0.1 * r) * a[None, :])[..., None], 3, axis=2).astype(np.float32)
+    mask = boundary_mask(12)[:9]
+    mask[8] = True
+    co = coons_image(img, mask, 0, 8, 0, 11)
+    np.testing.assert_allclose(co, img, atol=1e-5)
+    bl = bilinear_image(img, mask, 0, 8, 0, 11)
+    assert np.abs(bl - img).max() > 0.3  # the corners alone lose the texture
+
+
+def test_coons_patch_keeps_the_evaluated_boundary_and_interpolates_the_gaps():
+    rng = np.random.default_rng(4)
+    img = rng.uniform(0.1, 2.0, (9, 9, 3)).astype(np.float32)
+    mask = np.zeros((9, 9), bool)
+    mask[[0, 0, 8, 8, 0, 4], [0, 8, 0, 8, 4, 8]] = True  # corners, the top midpoint, the right midpoint
+    co = coons_image(img, mask, 0, 8, 0, 8)
+    np.testing.assert_array_equal(co[mask], img[mask])
+    np.testing.assert_allclose(co[0, 2], 0.5 * (img[0, 0] + img[0, 4]), atol=1e-6)
+    np.testing.assert_allclose(co[8, 2], 0.75 * img[8, 0] + 0.25 * img[8, 8], atol=1e-6)
