@@ -207,11 +207,8 @@ def load_reference(source, *, progress=True, client=None):
     elif client is not None:
         from oracle.rendering.tiles import get_reference_tiled
 
-        opts = source.render_options()
-        if "defines" in opts or "sensor" in opts:
-            raise ConfigError(f"scene {source.label!r}: --define and --sensor are not supported on a cluster yet")
         ref, path = get_reference_tiled(source.value, quality=source.quality, client=client, progress=progress,
-                                        **opts)
+                                        **source.render_options())
     else:
         from oracle.rendering.render import get_reference
 

@@ -378,6 +378,26 @@ def test_render_command_and_run_render_missing_references_on_the_cluster(tmp_pat
     np.testing.assert_array_equal(again.radiance, local.radiance)
 
 
+def test_a_cluster_run_takes_define_and_sensor_for_its_xml_scene(tmp_path, client, monkeypatch, capsys):
+    film = '<film type="hdrfilm"><rfilter type="box"/><integer name="width" value="36"/><integer name="height" value="24"/></film>'
+    sensors = "".join(f'<sensor type="perspective"><transform name="to_world"><lookat origin="0, 0, {z}" target="0, 0, 0" '
+                      f'up="0, 1, 0"/></transform>{film}</sensor>' for z in (-6, -4))
+    path = tmp_path / "two.xml"
+    path.write_text("<scene version='3.0.0'><default name='r' value='0.5'/>" + sensors
+                    + '<shape type="sphere"><float name="radius" value="$r"/></shape><emitter type="constant"/></scene>')
+    monkeypatch.setenv("DCM_BENCH_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "run"
+    rc = cli.main(["run", "--scene", str(path), "--sampler", "random", "--checkpoints", "50", "--quality", "ci",
+                   "--define", "r=1.5", "--sensor", "1", "--scheduler", client.scheduler.address, "--no-report",
+                   "-o", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["scene_sources"]["two"]["options"] == {"defines": {"r": "1.5"}, "sensor": 1}
+    refs = json.loads((out / "references.json").read_text())
+    meta = refs["two"]["meta"]
+    assert json.loads(meta["defines"]) == {"r": "1.5"} and meta["tiles"]
+
+
 def test_reference_lost_with_its_only_worker_is_scattered_again(client, control, tiny_exr):
     from oracle.io.exr import read_reference
 

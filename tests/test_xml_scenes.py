@@ -439,14 +439,28 @@ def test_a_tiled_render_of_an_xml_scene_keeps_its_framing_and_ids(tmp_path):
     assert tiled.radiance.mean() > 0.1 and diff < 1.5 * noise
 
 
-def test_cluster_render_refuses_defines_and_sensor_in_one_line(tmp_path, capsys):
-    from bench.cli import main
+def test_a_tiled_render_takes_defines_and_the_sensor(tmp_path):
+    # Two sensors that look at the sphere from either side of a split scene, and a define for its radius.
+    from oracle.rendering.tiles import get_reference_tiled
 
-    path = _scene(tmp_path, '<shape type="sphere"/>')
-    for extra in (["--define", "spp=4"], ["--sensor", "0"]):
-        rc = main(["render", str(path), "--quality", "ci", "--scheduler", "tcp://127.0.0.1:9", *extra])
-        err = capsys.readouterr().err.strip().splitlines()
-        assert rc == 2 and len(err) == 1 and "not supported with a cluster render" in err[0]
+    film = '<integer name="width" value="36"/><integer name="height" value="24"/>'
+    path = tmp_path / "two.xml"
+    path.write_text("<scene version='3.0.0'><default name='r' value='0.5'/>"
+                    + _sensor(film) + _sensor(film, origin="0, 0, -4")
+                    + '<shape type="sphere"><float name="radius" value="$r"/></shape><emitter type="constant"/>'
+                    + "</scene>")
+    kw = dict(quality="ci", spp=2, work_shape=(24, 36), progress=False)
+    local, _ = R.get_reference(str(path), defines={"r": "1.5"}, sensor=1, cache_dir=tmp_path / "a", **kw)
+    tiled, _ = get_reference_tiled(str(path), defines={"r": "1.5"}, sensor=1, tile=(12, 18), cache_dir=tmp_path / "b",
+                                   **kw)
+    no_define, _ = get_reference_tiled(str(path), sensor=1, tile=(12, 18), cache_dir=tmp_path / "b", **kw)
+    far, _ = get_reference_tiled(str(path), defines={"r": "1.5"}, tile=(12, 18), cache_dir=tmp_path / "b", **kw)
+    np.testing.assert_array_equal(tiled.ids, local.ids)
+    np.testing.assert_array_equal(tiled.lines, local.lines)
+    assert json.loads(tiled.meta["defines"]) == {"r": "1.5"}
+    cover = {k: (ref.ids > 0).mean() for k, ref in (("tiled", tiled), ("no_define", no_define), ("far", far))}
+    # the define reached every tile's scene (a larger sphere), and so did the sensor (a nearer camera)
+    assert cover["tiled"] > 2 * cover["no_define"] and cover["tiled"] > 1.5 * cover["far"]
 
 
 def test_run_takes_size_define_and_sensor_for_its_xml_scenes(tmp_path, capsys):

@@ -62,23 +62,22 @@ def run_render(args):
     if args.sensor is not None and args.sensor < 0:
         raise ConfigError(f"--sensor must be >= 0, got {args.sensor}")
     size = parse_size(args.size)
+    defines = parse_defines(args.define) if is_xml else None
     scheduler, scheduler_file = scheduler_from_env(args.scheduler, args.scheduler_file)
     if scheduler or scheduler_file:
         from oracle.rendering.tiles import DEFAULT_TILE, get_reference_tiled, parse_tile
 
-        if args.define or args.sensor is not None:
-            raise ConfigError("--define and --sensor are not supported with a cluster render yet; render locally")
         tile = parse_tile(args.tile or DEFAULT_TILE)
         with connect(scheduler, scheduler_file=scheduler_file) as client:
             ref, path = get_reference_tiled(args.scene, quality=args.quality, spp=args.spp, seed=args.seed,
                                             work_shape=size, tile=tile, client=client, cache_dir=args.cache_dir,
-                                            progress=not args.no_progress)
+                                            progress=not args.no_progress, defines=defines, sensor=args.sensor)
     elif args.tile is not None:
         raise ConfigError("--tile applies to a cluster render: give --scheduler ADDRESS too")
     else:
         ref, path = get_reference(args.scene, quality=args.quality, spp=args.spp, seed=args.seed, work_shape=size,
                                   cache_dir=args.cache_dir, progress=not args.no_progress,
-                                  defines=parse_defines(args.define) if is_xml else None, sensor=args.sensor)
+                                  defines=defines, sensor=args.sensor)
     h, w = ref.shape
     print(f"reference: {path}")
     tiles = f", tiles {ref.meta['tiles']}" if ref.meta.get("tiles") else ""

@@ -81,8 +81,6 @@ def run_command(args):
     # Validate names before anything renders.
     parse_specs(matrix.samplers)
     sources = with_xml_options(matrix_sources(matrix), size=args.size, defines=args.define, sensor=args.sensor)
-    if (args.scheduler or args.scheduler_file) and (args.define or args.sensor is not None):
-        raise ConfigError("--define and --sensor are not supported on a Dask cluster yet; run locally")
     out = Path(args.output) if args.output else DEFAULT_OUTPUT
     # A plain kill ends the run like Ctrl-C: finished rows are on disk already, the manifest says "interrupted".
     try:

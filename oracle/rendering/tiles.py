@@ -17,6 +17,8 @@ must be readable at the same path on the workers.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import sys
 
 import numpy as np
@@ -78,16 +80,16 @@ def tile_windows(work_shape, tile=DEFAULT_TILE):
 _SCENES: dict = {}
 
 
-def _loaded(scene, shape):
+def _loaded(scene, shape, defines=None, sensor=None):
     """The Mitsuba scene, integrator and description, loaded once per process (tiles of one scene share it)."""
     from .render import resolve_scene, scene_integrator, to_mitsuba
     from .variant import variant
 
-    key = (str(scene), tuple(shape))
+    key = (str(scene), tuple(shape), tuple(sorted((defines or {}).items())), sensor)
     if key not in _SCENES:
         variant()
 
-        desc = resolve_scene(scene, work_shape=shape)
+        desc = resolve_scene(scene, work_shape=shape, defines=defines, sensor=sensor)
         mscene, table = to_mitsuba(desc)
         integ = scene_integrator(desc, mscene)
         _SCENES.clear()  # one scene at a time keeps a worker's memory flat
@@ -104,7 +106,7 @@ def _settings(quality, spp, work_shape):
     return preset, shape, total
 
 
-def render_tile(scene, window, *, quality="default", spp=None, seed=0, work_shape=None):
+def render_tile(scene, window, *, quality="default", spp=None, seed=0, work_shape=None, defines=None, sensor=None):
     """Both halves of one crop window of the reference.
 
     Parameters
@@ -113,7 +115,7 @@ def render_tile(scene, window, *, quality="default", spp=None, seed=0, work_shap
         Built-in scene name or path to a Mitsuba ``.xml`` file.
     window : (4,) tuple of int
         ``(row, col, rows, cols)`` of the film, from :func:`tile_windows`.
-    quality, spp, seed, work_shape
+    quality, spp, seed, work_shape, defines, sensor
         As in :func:`oracle.rendering.render.render_reference`.
 
     Returns
@@ -123,7 +125,7 @@ def render_tile(scene, window, *, quality="default", spp=None, seed=0, work_shap
     from .render import make_sensor, spp_passes
 
     _, shape, total = _settings(quality, spp, work_shape)
-    desc, mscene, _, integ = _loaded(scene, shape)
+    desc, mscene, _, integ = _loaded(scene, shape, defines, sensor)
     import mitsuba as mi
 
     r0, c0, th, tw = (int(v) for v in window)
@@ -143,7 +145,7 @@ def render_tile(scene, window, *, quality="default", spp=None, seed=0, work_shap
     return halves
 
 
-def render_hits(scene, *, quality="default", work_shape=None):
+def render_hits(scene, *, quality="default", work_shape=None, defines=None, sensor=None):
     """Ids, depth, normal and visible lines of the whole film (cheap: one ray per pixel and a raster).
 
     Returns
@@ -159,7 +161,7 @@ def render_hits(scene, *, quality="default", work_shape=None):
     from .render import make_sensor, primary_hits
 
     _, shape, _ = _settings(quality, 2, work_shape)
-    desc, mscene, table, _ = _loaded(scene, shape)
+    desc, mscene, table, _ = _loaded(scene, shape, defines, sensor)
     shape = tuple(desc.work_shape)
     ids, depth, normal = primary_hits(mscene, make_sensor(desc, shape), table, shape)
     lines, raster = scene_lines(desc, shape, ids, depth)
@@ -196,15 +198,16 @@ def assemble(tiles, windows, work_shape):
 
 
 def render_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_shape=None, tile=DEFAULT_TILE,
-                           client=None, progress=True):
+                           client=None, progress=True, defines=None, sensor=None):
     """Render a reference tile by tile, on a Dask cluster or in this process.
 
     Parameters
     ----------
     scene : str or Path
         Built-in scene name or path to a Mitsuba 3 ``.xml`` file.
-    quality, spp, seed, work_shape
-        As in :func:`oracle.rendering.render.render_reference`.
+    quality, spp, seed, work_shape, defines, sensor
+        As in :func:`oracle.rendering.render.render_reference` (``defines``
+        and ``sensor`` for XML scenes only).
     tile : (2,) tuple of int or str, optional
         Rows and columns of a tile (``"192x256"``).
     client : distributed.Client, optional
@@ -230,24 +233,27 @@ def render_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_s
     tile = parse_tile(tile)
     scene = str(scene)
     # A bad name or file fails here, before any task; an XML scene keeps its film's aspect as locally.
-    desc = resolve_scene(scene, work_shape=work_shape, quality=quality)
+    desc = resolve_scene(scene, work_shape=work_shape, quality=quality, defines=defines, sensor=sensor)
     shape = tuple(desc.work_shape)
     windows = tile_windows(shape, tile)
-    kw = dict(quality=quality, spp=total, seed=seed, work_shape=shape)
+    xml = dict(defines=dict(defines) if defines else None, sensor=sensor)
+    kw = dict(quality=quality, spp=total, seed=seed, work_shape=shape, **xml)
     tiles = [None] * len(windows)
     bar = tqdm(total=len(windows), unit="tile", desc=f"render {desc.name} {shape[1]}x{shape[0]} in tiles",
                file=sys.stderr, disable=not progress, leave=True, dynamic_ncols=True)
     with bar:
         if client is None:
-            hits = render_hits(scene, quality=quality, work_shape=shape)
+            hits = render_hits(scene, quality=quality, work_shape=shape, **xml)
             for k, window in enumerate(windows):
                 tiles[k] = render_tile(scene, window, **kw)
                 bar.update(1)
         else:
             from distributed import as_completed
 
-            token = f"{desc.name}-{seed}-{total}-{shape[0]}x{shape[1]}-{tile[0]}x{tile[1]}"
-            hits_fut = client.submit(render_hits, scene, quality=quality, work_shape=shape, pure=False,
+            # the key names the task on the dashboard; the options' digest keeps two variants of a scene apart
+            opts = hashlib.sha256(json.dumps(xml, sort_keys=True).encode()).hexdigest()[:8]
+            token = f"{desc.name}-{seed}-{total}-{shape[0]}x{shape[1]}-{tile[0]}x{tile[1]}-{opts}"
+            hits_fut = client.submit(render_hits, scene, quality=quality, work_shape=shape, **xml, pure=False,
                                      key=f"reference-hits-{token}")
             futs = {client.submit(render_tile, scene, window, **kw, pure=False,
                                   key=f"reference-tile-{token}-{window[0]}-{window[1]}"): k
@@ -276,17 +282,19 @@ def _workers(client):
     return f"{n} worker{'s' if n != 1 else ''}"
 
 
-def tiled_key(scene, *, quality="default", spp=None, seed=0, work_shape=None, tile=DEFAULT_TILE):
+def tiled_key(scene, *, quality="default", spp=None, seed=0, work_shape=None, tile=DEFAULT_TILE, defines=None,
+              sensor=None):
     """The cache key of a tiled reference: the local key plus the tile layout (it changes the pixels)."""
     from .render import reference_key
 
-    key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape)
+    key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, defines=defines,
+                        sensor=sensor)
     key["tiles"] = list(parse_tile(tile))
     return key
 
 
 def get_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_shape=None, tile=DEFAULT_TILE,
-                        client=None, cache_dir=None, progress=True):
+                        client=None, cache_dir=None, progress=True, defines=None, sensor=None):
     """A reference from the cache, rendering it in tiles only if absent.
 
     A reference rendered locally with the same settings is used when it is
@@ -304,17 +312,18 @@ def get_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_shap
     from ..io.exr import ExrError, read_reference
     from .render import reference_key
 
-    local, _ = cache_paths(reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape),
+    xml = dict(defines=defines, sensor=sensor)
+    local, _ = cache_paths(reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, **xml),
                            cache_dir=cache_dir)
     if local.is_file():
         try:
             return read_reference(local, allow_nonfinite=True), local
         except ExrError:
             pass  # unreadable: render it in tiles instead
-    key = tiled_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, tile=tile)
+    key = tiled_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, tile=tile, **xml)
 
     def produce():
         return render_reference_tiled(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, tile=tile,
-                                      client=client, progress=progress)
+                                      client=client, progress=progress, **xml)
 
     return cached_reference(key, produce, cache_dir=cache_dir)
