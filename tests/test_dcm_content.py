@@ -217,3 +217,15 @@ def test_centres_are_off_by_default_and_in_dcm_paper():
     assert DCMSampler().config["centres"] is False
     assert registry.make_sampler("dcm-paper").config["centres"] is False
     assert registry.make_sampler("dcm-paper").config["fill"] == "bilinear"
+
+
+def test_budget_diagnostic_splits_the_budget_and_the_error_over_the_blocks():
+    from bench.benchmarks.dcm_budget import budget_table
+
+    rows, rel, counts = budget_table(Reference(hats_on_a_ramp()), "dcm", 20.0)
+    by = {label: (edge, budget, l1) for label, edge, budget, l1 in rows}
+    quarters = [by[k] for k in ("darkest quarter", "second", "third", "brightest quarter")]
+    assert abs(sum(b for _, b, _ in quarters) - 1) < 1e-9 and abs(sum(e for _, _, e in quarters) - 1) < 1e-9
+    # every block is an edge block here; at 20% some have had their tests and some not
+    assert by["smooth blocks"][0] == 0 and 0 < by["untested edge"][0] < 1
+    assert rel > 0 and counts["edge_8"] > 0

@@ -7,7 +7,9 @@ Usage::
 SCENE is a built-in name or a reference EXR. The elementary blocks are
 split into quartiles of their reference luminance; for each, the share of
 edge blocks, of the evaluated pixels and of the absolute error (work
-image, summed over RGB) is printed, and the same for the smooth blocks.
+image, summed over RGB) is printed, and the same for the smooth blocks and
+for the edge blocks whose simplicity tests have not run yet (their
+``edge`` column is their share of all blocks).
 It reads the reference to score, so it is a diagnostic, not a sampler.
 """
 
@@ -51,6 +53,9 @@ def budget_table(ref, spec="dcm", pct=6.0, seed=0):
         rows.append((label, stats[m, 3].mean(), stats[m, 1].sum() / used, stats[m, 2].sum() / tot))
     m = stats[:, 3] == 0
     rows.append(("smooth blocks", m.mean(), stats[m, 1].sum() / used, stats[m, 2].sum() / tot))
+    # edge blocks whose simplicity tests have not run yet: painted from their partial boundaries
+    m = (stats[:, 3] == 1) & ~lv.tested & ~lv.complex
+    rows.append(("untested edge", m.mean(), stats[m, 1].sum() / used, stats[m, 2].sum() / tot))
     return rows, rel, dict(s.counts)
 
 
