@@ -229,3 +229,14 @@ def test_budget_diagnostic_splits_the_budget_and_the_error_over_the_blocks():
     # every block is an edge block here; at 20% some have had their tests and some not
     assert by["smooth blocks"][0] == 0 and 0 < by["untested edge"][0] < 1
     assert rel > 0 and counts["edge_8"] > 0
+
+
+def test_last_bits_jitter_moves_half_of_the_values_by_one_ulp():
+    from bench.benchmarks.last_bits import jittered
+
+    img = hats_on_a_ramp()
+    j = jittered(Reference(img)).radiance
+    moved = j != img
+    assert 0.45 < moved.mean() < 0.55
+    np.testing.assert_array_equal(j[moved], np.nextafter(img[moved], np.float32(np.inf)))
+    assert j.dtype == np.float32
