@@ -117,6 +117,13 @@ class DCMSampler(Sampler):
         ranking pass and paint untested edge blocks as their quads (see
         :meth:`_centres`; not in the paper). Off by default: it trades rel L1
         at low budgets for FLIP (README, "DCM on content it was not tuned to").
+    descend : bool
+        After each slice (``chunks``) of the elementary edge blocks, take its
+        blocks' quads through the next iteration's lazy evaluation and
+        edge-block round before the next slice (see :meth:`_descend`; not in
+        the paper, whose iterations run level by level). Off by default: it
+        lowers rel L1 at 20 % and costs FLIP there (README, "DCM on content it
+        was not tuned to").
     order : {'contrast', 'random'}
         Order of edge blocks within an iteration (the paper does not say):
         by decreasing luminance range of their evaluated boundary pixels,
@@ -173,6 +180,7 @@ class DCMSampler(Sampler):
         "peaks": Param(2.0, number(min=0)),
         "fill": Param("coons", choice("coons", "bilinear")),
         "centres": Param(False, flag()),
+        "descend": Param(False, flag()),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -437,13 +445,17 @@ class DCMSampler(Sampler):
 
         s = b // 2
         while s >= 1:
-            prev = self._levels[-1]
-            lv = quad_level(prev, s)
-            self._levels.append(lv)
+            if self._levels[-1].size == s:  # begun by _descend
+                lv, prev, early = self._levels[-1], self._levels[-2], self._early
+            else:
+                prev = self._levels[-1]
+                lv = quad_level(prev, s)
+                self._levels.append(lv)
+                early = np.zeros(lv.n, np.bool_)
             pk = prev.kind[lv.parent]
             from_edge = pk != SMOOTH
-            cplx = from_edge & prev.complex[lv.parent]
-            simple = from_edge & ~cplx
+            cplx = from_edge & prev.complex[lv.parent] & ~early
+            simple = from_edge & ~prev.complex[lv.parent] & ~early
             self.stage = f"{s}x{s}_lazy"
             yield from self._edge_quads(prev, lv, np.nonzero(simple)[0], np.nonzero(cplx)[0])
             pool = np.nonzero(~from_edge)[0]
@@ -455,7 +467,7 @@ class DCMSampler(Sampler):
             # reclassified, so the budget goes to discontinuities first; the
             # paper's "after processing all 4x4 edge blocks" is this mark.
             self.stage = f"{s}x{s}_edge_blocks"
-            yield from self._boundary(lv, np.nonzero(lv.kind == EDGE)[0])
+            yield from self._boundary(lv, np.nonzero((lv.kind == EDGE) & ~early)[0])
             self._mark(f"end_{s}x{s}_edge_blocks")
 
             self.stage = f"{s}x{s}_classification"
@@ -510,8 +522,10 @@ class DCMSampler(Sampler):
         predict_points(prev.r0, prev.r1, prev.c0, prev.c1, prev.ldd, prev.poff, prev.prior, self._vals,
                        self._mask, h, prev.max_perimeter, owner.astype(np.int64), br, bc, pred, pldd)
         starts = np.concatenate(([0], np.cumsum(per)[:-1]))
-        lv.prior = np.ascontiguousarray(pred, np.float32)
-        lv.poff[idx] = starts.astype(np.int32)
+        # appended: the quads of a level can arrive in several calls (``descend``)
+        base = lv.prior.shape[0]
+        lv.prior = np.ascontiguousarray(np.concatenate((lv.prior, pred.astype(np.float32))))
+        lv.poff[idx] = (starts + base).astype(np.int32)
         lv.kind[idx] = EDGE
         s = lv.size
         if not self.config["lazy"] or simple.size == 0:
@@ -581,6 +595,8 @@ class DCMSampler(Sampler):
                     yield self._new(self._centres(lv, idx))
         for part in np.array_split(idx, min(nch, idx.size)):
             yield from self._boundary_part(lv, part)
+            if self.config["descend"] and lv.size == self.block and lv.size >= 2:
+                yield from self._descend(lv, part)
 
     def _boundary_part(self, lv, idx):
         W = self.shape[1]
@@ -611,6 +627,29 @@ class DCMSampler(Sampler):
             if last:
                 break
             sp //= 2
+
+    def _descend(self, prev, part):
+        """The quads of one slice of elementary edge blocks through the next iteration's edge-block round now.
+
+        Not in the paper, whose iterations go level by level: the quads of a
+        complex block then wait until every weaker edge block of the level has
+        its boundary, which on textured content is past 20 % of the pixels.
+        Here they get the lazy evaluation and the edge-block round of the next
+        iteration (``_edge_quads``, ``_boundary``) as soon as their slice is
+        done; the next iteration then skips them (``_early``), and its smooth
+        pool is classified after the whole level as before.
+        """
+        if self._levels[-1] is prev:
+            self._levels.append(quad_level(prev, prev.size // 2))
+            self._early = np.zeros(self._levels[-1].n, np.bool_)
+        nxt = self._levels[-1]
+        kids = np.nonzero(np.isin(nxt.parent, part))[0]
+        pc = prev.complex[nxt.parent[kids]]
+        stage, self.stage = self.stage, f"{nxt.size}x{nxt.size}_early"
+        yield from self._edge_quads(prev, nxt, kids[~pc], kids[pc])
+        self._early[kids] = True
+        yield from self._boundary(nxt, kids[nxt.kind[kids] == EDGE])
+        self.stage = stage
 
     def _centres(self, lv, idx):
         """Flat indices of the centres of blocks ``idx`` (``centres``; not in the paper).

@@ -240,3 +240,35 @@ def test_last_bits_jitter_moves_half_of_the_values_by_one_ulp():
     assert 0.45 < moved.mean() < 0.55
     np.testing.assert_array_equal(j[moved], np.nextafter(img[moved], np.float32(np.inf)))
     assert j.dtype == np.float32
+
+
+def fine_texture(H=65, W=97):
+    # bright random texture on the right (its blocks fail the zero-order test), a dark ramp on the left
+    r, c = np.mgrid[:H, :W]
+    v = np.where(c >= 40, 1.0 + 0.8 * np.random.default_rng(5).random((H, W)), 0.2 + 0.002 * c)
+    return rgb(v)
+
+
+def stages_until(img, mark, **params):
+    s = DCMSampler(**params).bind(PixelOracle(Reference(img)), seed=0)
+    seen = []
+    while mark not in s.stage_marks and not s.finished:
+        s.step(16)
+        if not seen or seen[-1][0] != s.stage:
+            untested = (s._levels[0].kind != SMOOTH) & ~s._levels[0].tested if s._levels else np.zeros(1, bool)
+            seen.append((s.stage, int(untested.sum())))
+    return s, seen
+
+
+def test_descend_takes_a_slice_quads_through_the_next_round_before_the_next_slice():
+    img = fine_texture()
+    s, seen = stages_until(img, "end_8x8_boundaries", descend=True)
+    early = [n for stage, n in seen if stage == "4x4_early"]
+    # the 4x4 round of the first slice runs while elementary edge blocks of later slices are untested
+    assert early and early[0] > 0
+    off, seen_off = stages_until(img, "end_8x8_boundaries")
+    assert all(stage != "4x4_early" for stage, _ in seen_off)
+    # the same blocks end up tested, and the run goes on to the end like the default's
+    np.testing.assert_array_equal(s._levels[0].tested, off._levels[0].tested)
+    s.run_to(img.shape[0] * img.shape[1])
+    np.testing.assert_array_equal(s.reconstruct(), img)
