@@ -117,13 +117,12 @@ class DCMSampler(Sampler):
         ranking pass and paint untested edge blocks as their quads (see
         :meth:`_centres`; not in the paper). Off by default: it trades rel L1
         at low budgets for FLIP (README, "DCM on content it was not tuned to").
-    descend : bool
-        After each slice (``chunks``) of the elementary edge blocks, take its
-        blocks' quads through the next iteration's lazy evaluation and
-        edge-block round before the next slice (see :meth:`_descend`; not in
-        the paper, whose iterations run level by level). Off by default: it
-        lowers rel L1 at 20 % and costs FLIP there (README, "DCM on content it
-        was not tuned to").
+    descend : int
+        After each of the first ``descend`` slices (``chunks``) of the
+        elementary edge blocks, take its blocks' quads through the next
+        iteration's lazy evaluation and edge-block round before the next slice
+        (see :meth:`_descend`; not in the paper, whose iterations run level by
+        level); 0 = off, ``chunks`` = every slice.
     order : {'contrast', 'random'}
         Order of edge blocks within an iteration (the paper does not say):
         by decreasing luminance range of their evaluated boundary pixels,
@@ -180,7 +179,7 @@ class DCMSampler(Sampler):
         "peaks": Param(2.0, number(min=0)),
         "fill": Param("coons", choice("coons", "bilinear")),
         "centres": Param(False, flag()),
-        "descend": Param(False, flag()),
+        "descend": Param(0, integer(min=0)),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -593,9 +592,9 @@ class DCMSampler(Sampler):
                                        cap=self._PEAKS_SHARE * self.oracle.n_evaluated)
                 if self.config["centres"]:
                     yield self._new(self._centres(lv, idx))
-        for part in np.array_split(idx, min(nch, idx.size)):
+        for k, part in enumerate(np.array_split(idx, min(nch, idx.size))):
             yield from self._boundary_part(lv, part)
-            if self.config["descend"] and lv.size == self.block and lv.size >= 2:
+            if k < int(self.config["descend"]) and lv.size == self.block:
                 yield from self._descend(lv, part)
 
     def _boundary_part(self, lv, idx):

@@ -15,7 +15,7 @@ from oracle import PixelOracle
 # Slow reconstructors are exercised on a smaller image; their cost grows fast with size.
 _SLOW = ("fsr", "biharmonic")
 # settings that change DCM's schedule or painting and are off by default go through the suite as well
-ALL_SPECS = registry.list_specs() + ["dcm[centres=true]", "dcm[fill=bilinear]", "dcm[descend=true]"]
+ALL_SPECS = registry.list_specs() + ["dcm[centres=true]", "dcm[fill=bilinear]", "dcm[descend=1]", "dcm[descend=4]"]
 
 
 def _shape_for(spec):

@@ -262,7 +262,7 @@ def stages_until(img, mark, **params):
 
 def test_descend_takes_a_slice_quads_through_the_next_round_before_the_next_slice():
     img = fine_texture()
-    s, seen = stages_until(img, "end_8x8_boundaries", descend=True)
+    s, seen = stages_until(img, "end_8x8_boundaries", descend=4)
     early = [n for stage, n in seen if stage == "4x4_early"]
     # the 4x4 round of the first slice runs while elementary edge blocks of later slices are untested
     assert early and early[0] > 0
