@@ -387,6 +387,18 @@ def paint_coons(img, r0, r1, c0, c1, seq):
 
 
 @njit(cache=True)
+def side_pixels_known(mask, r0, r1, c0, c1):
+    """Whether any boundary pixel of the block other than its corners is evaluated."""
+    for c in range(c0 + 1, c1):
+        if mask[r0, c] or mask[r1, c]:
+            return True
+    for r in range(r0 + 1, r1):
+        if mask[r, c0] or mask[r, c1]:
+            return True
+    return False
+
+
+@njit(cache=True)
 def corners_known(mask, r0, r1, c0, c1):
     return mask[r0, c0] and mask[r0, c1] and mask[r1, c0] and mask[r1, c1]
 
@@ -416,17 +428,16 @@ def paint_level(img, r0s, r1s, c0s, c1s, kinds, ldds, poffs, prior, values, mask
         if not corners_known(mask, r0, r1, c0, c1):
             continue
         n += 1
-        if kinds[b] == 0 and not coons:
-            paint_bilinear(img, r0, r1, c0, c1, values)
+        if kinds[b] == 0:
+            # the Coons patch of a boundary known only at its corners is the bilinear patch: count first
+            if not coons or r1 - r0 < 2 or c1 - c0 < 2 or not side_pixels_known(mask, r0, r1, c0, c1):
+                paint_bilinear(img, r0, r1, c0, c1, values)
+            else:
+                gather_boundary(r0, r1, c0, c1, values, mask, prior, poffs[b], seq, known)
+                paint_coons(img, r0, r1, c0, c1, seq)
             continue
         P = perimeter(r0, r1, c0, c1)
         nk = gather_boundary(r0, r1, c0, c1, values, mask, prior, poffs[b], seq, known)
-        if kinds[b] == 0:
-            if nk <= 4 or r1 - r0 < 2 or c1 - c0 < 2:
-                paint_bilinear(img, r0, r1, c0, c1, values)
-            else:
-                paint_coons(img, r0, r1, c0, c1, seq)
-            continue
         j = ldds[b]
         if j < 0:
             luminance_seq(seq, P, sy)

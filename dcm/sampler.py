@@ -106,7 +106,8 @@ class DCMSampler(Sampler):
         Isolated peaks (see :meth:`_isolated_peaks`; not in the paper): an
         elementary edge block whose ranking samples peak at more than
         ``peaks`` times the brightest subdivision corner around it is
-        evaluated in full before the level's boundaries; 0 = off.
+        evaluated in full before the level's boundaries; 0 = off. Its test
+        reads the ranking samples, so it acts only with ``chunks`` > 1.
     fill : {'coons', 'bilinear'}
         Smooth blocks (not in the paper, which paints them bilinear in their
         corners, Section 3.3): ``'coons'`` paints the Coons patch of the
@@ -114,7 +115,8 @@ class DCMSampler(Sampler):
         sides are used (bilinear when only the corners are evaluated).
     centres : bool
         Evaluate the centre of every elementary edge block right after the
-        ranking pass and paint untested edge blocks as their quads (see
+        ranking pass (so, like ``peaks``, only with ``chunks`` > 1, which is
+        what makes that pass) and paint untested edge blocks as their quads (see
         :meth:`_centres`; not in the paper). Off by default: it trades rel L1
         at low budgets for FLIP (README, "DCM on content it was not tuned to").
     descend : int
@@ -245,6 +247,7 @@ class DCMSampler(Sampler):
         self._paint_from = 0  # earlier levels are fully covered by later ones
         self.counts = {}
         self.stage = "start"
+        self._early = None  # quads of the next level begun by _descend
         self._queue = np.empty(0, np.int64)
         self._qpos = 0
         if self._degenerate:
@@ -344,9 +347,9 @@ class DCMSampler(Sampler):
         sm, g = sm[keep], g[:, keep]
         order = np.argsort(-g.mean(axis=0), kind="stable")
         sm, g = sm[order], g[:, order]
-        rc = (lv.r0[sm].astype(np.int64) + lv.r1[sm]) // 2
-        cc = (lv.c0[sm].astype(np.int64) + lv.c1[sm]) // 2
-        yield self._new(rc * W + cc)
+        centre = self._centres(lv, sm)
+        rc, cc = np.divmod(centre, W)
+        yield self._new(centre)
         self._count(f"probed_{lv.size}", sm.size)
         g = np.concatenate((g, self._luma(rc, cc)[None, :]))
         mx = g.max(axis=0)

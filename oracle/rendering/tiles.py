@@ -287,10 +287,12 @@ def tiled_key(scene, *, quality="default", spp=None, seed=0, work_shape=None, ti
     """The cache key of a tiled reference: the local key plus the tile layout (it changes the pixels)."""
     from .render import reference_key
 
-    key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, defines=defines,
-                        sensor=sensor)
-    key["tiles"] = list(parse_tile(tile))
-    return key
+    return _with_tiles(reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape,
+                                     defines=defines, sensor=sensor), tile)
+
+
+def _with_tiles(key, tile):
+    return {**key, "tiles": list(parse_tile(tile))}
 
 
 def get_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_shape=None, tile=DEFAULT_TILE,
@@ -313,14 +315,15 @@ def get_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_shap
     from .render import reference_key
 
     xml = dict(defines=defines, sensor=sensor)
-    local, _ = cache_paths(reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, **xml),
-                           cache_dir=cache_dir)
+    # one key (resolving an XML scene parses it): the local render's, and the tiled one is it plus the tiles
+    local_key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, **xml)
+    local, _ = cache_paths(local_key, cache_dir=cache_dir)
     if local.is_file():
         try:
             return read_reference(local, allow_nonfinite=True), local
         except ExrError:
             pass  # unreadable: render it in tiles instead
-    key = tiled_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, tile=tile, **xml)
+    key = _with_tiles(local_key, tile)
 
     def produce():
         return render_reference_tiled(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, tile=tile,
