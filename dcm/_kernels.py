@@ -246,65 +246,102 @@ def chord(r0, r1, c0, c1, pr, pc, dr, dc):
 
 
 @njit(cache=True)
+def disc_entry(bh, bw, dr, dc, k):
+    """How boundary pixel ``k`` of a ``bh x bw`` block enters the discrepancy of direction ``(dr, dc)``.
+
+    Returns ``(kind, qa, qb, a)``: kind 0, the pixel pairs with nothing; 1,
+    it is compared with the boundary at contour parameter ``qa``; 2 (the
+    line runs along its own side), with ``(1 - a)`` times the boundary at
+    ``qa`` plus ``a`` times the boundary at ``qb``. Block-relative
+    coordinates, so every block of a size has the same entries.
+    """
+    pr, pc = pixel_at(0, bh, 0, bw, k)
+    lo, hi = chord(0, bh, 0, bw, float(pr), float(pc), dr, dc)
+    # Open point decided. The pixel is normally one end of its chord.
+    # A line that only touches the block at a corner (lo = hi = 0)
+    # has no second intersection: excluded. A line running along the
+    # pixel's own side is taken as the limit of lines just inside the
+    # block: those join points next to the side's two end corners, so
+    # a pixel inside the side is compared with the linear
+    # interpolation between those corners and a corner with the other
+    # corner. (Excluding these pixels would make the direction
+    # parallel to a side blind to everything on that side, e.g. a thin
+    # line entering through it.)
+    if lo < -_EPS and hi > _EPS:
+        # (a corner whose line runs along a side gets t = the side's length:
+        # it is compared with the other corner, the same limit)
+        qa = param_of_point(0, bh, 0, bw, pr + lo * dr, pc + lo * dc)
+        qb = param_of_point(0, bh, 0, bw, pr + hi * dr, pc + hi * dc)
+        return 2, qa, qb, -lo / (hi - lo)
+    if abs(lo) <= _EPS and hi > _EPS:
+        t = hi
+    elif abs(hi) <= _EPS and lo < -_EPS:
+        t = lo
+    else:
+        return 0, 0.0, 0.0, 0.0
+    return 1, param_of_point(0, bh, 0, bw, pr + t * dr, pc + t * dc), 0.0, 0.0
+
+
+@njit(cache=True)
+def disc_term(seq_y, P, k, kind, qa, qb, a):
+    """``|f(x) - f(x')|`` of boundary pixel ``k`` for one :func:`disc_entry`."""
+    if kind == 2:
+        ref = (1.0 - a) * sample_seq1(seq_y, P, qa) + a * sample_seq1(seq_y, P, qb)
+        return abs(seq_y[k] - ref)
+    return abs(seq_y[k] - sample_seq1(seq_y, P, qa))
+
+
+@njit(cache=True)
 def discrepancy_kernel(r0, r1, c0, c1, seq_y, h, out):
     """``out[i] = d_i``, the mean ``|f(x) - f(x')|`` over boundary pixels (``inf`` if none pairs)."""
+    bh = r1 - r0
+    bw = c1 - c0
     P = perimeter(r0, r1, c0, c1)
     for i in range(h):
         dr, dc = direction(i, h)
         s = 0.0
         n = 0
         for k in range(P):
-            pr, pc = pixel_at(r0, r1, c0, c1, k)
-            lo, hi = chord(r0, r1, c0, c1, float(pr), float(pc), dr, dc)
-            # Open point decided. The pixel is normally one end of its chord.
-            # A line that only touches the block at a corner (lo = hi = 0)
-            # has no second intersection: excluded. A line running along the
-            # pixel's own side is taken as the limit of lines just inside the
-            # block: those join points next to the side's two end corners, so
-            # a pixel inside the side is compared with the linear
-            # interpolation between those corners and a corner with the other
-            # corner. (Excluding these pixels would make the direction
-            # parallel to a side blind to everything on that side, e.g. a thin
-            # line entering through it.)
-            along = lo < -_EPS and hi > _EPS
-            if abs(lo) <= _EPS and hi > _EPS:
-                t = hi
-            elif abs(hi) <= _EPS and lo < -_EPS:
-                t = lo
-            elif along:
-                t = 0.0
-            else:
-                continue
-            # (a corner whose line runs along a side gets t = the side's length:
-            # it is compared with the other corner, the same limit)
-            if along:
-                qa = param_of_point(r0, r1, c0, c1, pr + lo * dr, pc + lo * dc)
-                qb = param_of_point(r0, r1, c0, c1, pr + hi * dr, pc + hi * dc)
-                a = -lo / (hi - lo)
-                ref = (1.0 - a) * sample_seq1(seq_y, P, qa) + a * sample_seq1(seq_y, P, qb)
-                s += abs(seq_y[k] - ref)
+            kind, qa, qb, a = disc_entry(bh, bw, dr, dc, k)
+            if kind != 0:
+                s += disc_term(seq_y, P, k, kind, qa, qb, a)
                 n += 1
-                continue
-            q = param_of_point(r0, r1, c0, c1, pr + t * dr, pc + t * dc)
-            s += abs(seq_y[k] - sample_seq1(seq_y, P, q))
-            n += 1
         out[i] = s / n if n > 0 else np.inf
 
 
 @njit(cache=True)
-def ldd_index(r0, r1, c0, c1, seq_y, h, scratch):
-    """Index of the least-discrepancy direction.
-
-    Open point decided: ties go to the lowest index, the direction closest
+def least_index(d, h):
+    """Open point decided: ties go to the lowest index, the direction closest
     to horizontal (for a constant boundary every direction gives the same
     element). A relative slack of 1e-6 keeps float noise from deciding ties.
     """
-    discrepancy_kernel(r0, r1, c0, c1, seq_y, h, scratch)
     best = 0
     for i in range(1, h):
-        if scratch[i] < scratch[best] * (1.0 - 1e-6) - 1e-12:
+        if d[i] < d[best] * (1.0 - 1e-6) - 1e-12:
             best = i
     return best
+
+
+@njit(cache=True)
+def ldd_index(r0, r1, c0, c1, seq_y, h, scratch):
+    """Index of the least-discrepancy direction (ties: :func:`least_index`)."""
+    discrepancy_kernel(r0, r1, c0, c1, seq_y, h, scratch)
+    return least_index(scratch, h)
+
+
+@njit(cache=True)
+def element_entry(bh, bw, dr, dc, rr, cc):
+    """``(tp, tq, a)``: interior pixel ``(rr, cc)`` of a ``bh x bw`` block (block-relative) is
+    ``(1 - a)`` times the boundary at contour parameter ``tp`` plus ``a`` times it at ``tq``."""
+    lo, hi = chord(0, bh, 0, bw, float(rr), float(cc), dr, dc)
+    tp = param_of_point(0, bh, 0, bw, rr + lo * dr, cc + lo * dc)
+    tq = param_of_point(0, bh, 0, bw, rr + hi * dr, cc + hi * dc)
+    return tp, tq, -lo / (hi - lo)
+
+
+@njit(cache=True)
+def element_value(seq, P, tp, tq, a, ch):
+    return (1.0 - a) * sample_seq(seq, P, tp, ch) + a * sample_seq(seq, P, tq, ch)
 
 
 @njit(cache=True)
@@ -315,28 +352,148 @@ def element_at(r0, r1, c0, c1, seq, P, dr, dc, pr, pc, out):
         for ch in range(3):
             out[ch] = sample_seq(seq, P, t, ch)
         return
-    lo, hi = chord(r0, r1, c0, c1, float(pr), float(pc), dr, dc)
-    tp = param_of_point(r0, r1, c0, c1, pr + lo * dr, pc + lo * dc)
-    tq = param_of_point(r0, r1, c0, c1, pr + hi * dr, pc + hi * dc)
-    a = -lo / (hi - lo)
+    tp, tq, a = element_entry(r1 - r0, c1 - c0, dr, dc, pr - r0, pc - c0)
     for ch in range(3):
-        fp = sample_seq(seq, P, tp, ch)
-        fq = sample_seq(seq, P, tq, ch)
-        out[ch] = (1.0 - a) * fp + a * fq
+        out[ch] = element_value(seq, P, tp, tq, a, ch)
 
 
 @njit(cache=True)
-def paint_element(img, r0, r1, c0, c1, seq, P, dr, dc):
+def paint_boundary(img, r0, r1, c0, c1, seq, P):
     for k in range(P):
         r, c = pixel_at(r0, r1, c0, c1, k)
         for ch in range(3):
             img[r, c, ch] = seq[k, ch]
+
+
+@njit(cache=True)
+def paint_element(img, r0, r1, c0, c1, seq, P, dr, dc):
+    paint_boundary(img, r0, r1, c0, c1, seq, P)
     tmp = np.empty(3)
     for r in range(r0 + 1, r1):
         for c in range(c0 + 1, c1):
             element_at(r0, r1, c0, c1, seq, P, dr, dc, r, c, tmp)
             for ch in range(3):
                 img[r, c, ch] = tmp[ch]
+
+
+# Blocks of one size share their element geometry (block-relative
+# coordinates), so the painters tabulate it once per call for the size most
+# blocks have; bit for bit the same as computing it per block.
+_TAB_MAX_AREA = 33 * 33
+
+
+@njit(cache=True)
+def _seq_point(P, t, out, o):
+    """``out[o:o + 3] = (k0, k1, a)``: :func:`sample_seq` at ``t`` is ``(1 - a) seq[k0] + a seq[k1]``."""
+    k0 = int(np.floor(t))
+    a = t - k0
+    k0 = k0 % P
+    out[o] = k0
+    out[o + 1] = (k0 + 1) % P
+    out[o + 2] = a
+
+
+@njit(cache=True)
+def geometry_tables(bh, bw, h):
+    """Discrepancy and element entries of every direction of a ``bh x bw`` block.
+
+    Returns ``(dtab, etab)``. ``dtab[i, k]`` is :func:`disc_entry` of
+    boundary pixel ``k``: ``(kind, k0, k1, a0, k0', k1', a1, a)`` with the
+    contour parameters resolved by :func:`_seq_point`. ``etab[i, m]`` is
+    :func:`element_entry` of interior pixel ``m`` in raster order, resolved
+    the same way: ``(k0, k1, ap, k0', k1', aq, a)``. Indices are stored as
+    floats. Both are empty when the block is larger than ``_TAB_MAX_AREA``
+    pixels.
+    """
+    if (bh + 1) * (bw + 1) > _TAB_MAX_AREA or bh < 1 or bw < 1:
+        return np.empty((0, 0, 8)), np.empty((0, 0, 7))
+    P = 2 * (bh + bw)
+    dtab = np.zeros((h, P, 8))
+    etab = np.empty((h, (bh - 1) * (bw - 1), 7))
+    for i in range(h):
+        dr, dc = direction(i, h)
+        for k in range(P):
+            kind, qa, qb, a = disc_entry(bh, bw, dr, dc, k)
+            dtab[i, k, 0] = kind
+            if kind != 0:
+                _seq_point(P, qa, dtab[i, k], 1)
+                _seq_point(P, qb, dtab[i, k], 4)
+                dtab[i, k, 7] = a
+        m = 0
+        for rr in range(1, bh):
+            for cc in range(1, bw):
+                tp, tq, a = element_entry(bh, bw, dr, dc, rr, cc)
+                _seq_point(P, tp, etab[i, m], 0)
+                _seq_point(P, tq, etab[i, m], 3)
+                etab[i, m, 6] = a
+                m += 1
+    return dtab, etab
+
+
+@njit(cache=True)
+def ldd_index_tab(seq_y, P, h, dtab, scratch):
+    """:func:`ldd_index` from a :func:`geometry_tables` discrepancy table."""
+    for i in range(h):
+        s = 0.0
+        n = 0
+        for k in range(P):
+            e = dtab[i, k]
+            kind = int(e[0])
+            if kind == 0:
+                continue
+            fa = (1.0 - e[3]) * seq_y[int(e[1])] + e[3] * seq_y[int(e[2])]
+            if kind == 2:
+                fb = (1.0 - e[6]) * seq_y[int(e[4])] + e[6] * seq_y[int(e[5])]
+                s += abs(seq_y[k] - ((1.0 - e[7]) * fa + e[7] * fb))
+            else:
+                s += abs(seq_y[k] - fa)
+            n += 1
+        scratch[i] = s / n if n > 0 else np.inf
+    return least_index(scratch, h)
+
+
+@njit(cache=True)
+def paint_element_tab(img, r0, r1, c0, c1, seq, P, etab_j):
+    """:func:`paint_element` from the element table of one direction."""
+    paint_boundary(img, r0, r1, c0, c1, seq, P)
+    m = 0
+    for r in range(r0 + 1, r1):
+        for c in range(c0 + 1, c1):
+            e = etab_j[m]
+            p0 = int(e[0])
+            p1 = int(e[1])
+            q0 = int(e[3])
+            q1 = int(e[4])
+            ap = e[2]
+            aq = e[5]
+            a = e[6]
+            for ch in range(3):
+                fp = (1.0 - ap) * seq[p0, ch] + ap * seq[p1, ch]
+                fq = (1.0 - aq) * seq[q0, ch] + aq * seq[q1, ch]
+                img[r, c, ch] = (1.0 - a) * fp + a * fq
+            m += 1
+
+
+@njit(cache=True)
+def paint_oriented(img, r0, r1, c0, c1, seq, P, sy, h, scratch, j, tbh, tbw, dtab, etab):
+    """Paint the oriented element of a block from its gathered boundary; return the LDD used.
+
+    ``j < 0``: the LDD of the boundary is found first. Blocks of the
+    tabulated size ``tbh x tbw`` use the tables.
+    """
+    tab = r1 - r0 == tbh and c1 - c0 == tbw and etab.shape[0] > 0
+    if j < 0:
+        luminance_seq(seq, P, sy)
+        if tab:
+            j = ldd_index_tab(sy, P, h, dtab, scratch)
+        else:
+            j = ldd_index(r0, r1, c0, c1, sy[:P], h, scratch)
+    if tab:
+        paint_element_tab(img, r0, r1, c0, c1, seq, P, etab[j])
+    else:
+        dr, dc = direction(j, h)
+        paint_element(img, r0, r1, c0, c1, seq, P, dr, dc)
+    return j
 
 
 @njit(cache=True)
@@ -380,10 +537,7 @@ def paint_coons(img, r0, r1, c0, c1, seq):
                            + a * ((1.0 - b) * seq[2 * w + h, ch] + b * seq[w + h, ch]))
                 img[r, c, ch] = ((1.0 - a) * seq[kt, ch] + a * seq[kb, ch]
                                  + (1.0 - b) * seq[kl, ch] + b * seq[kr, ch] - corners)
-    for k in range(P):
-        rr, cc = pixel_at(r0, r1, c0, c1, k)
-        for ch in range(3):
-            img[rr, cc, ch] = seq[k, ch]
+    paint_boundary(img, r0, r1, c0, c1, seq, P)
 
 
 @njit(cache=True)
@@ -420,6 +574,9 @@ def paint_level(img, r0s, r1s, c0s, c1s, kinds, ldds, poffs, prior, values, mask
     known = np.empty(max_p, np.bool_)
     sy = np.empty(max_p)
     scratch = np.empty(h)
+    tbh = r1s[0] - r0s[0] if r0s.size else 0
+    tbw = c1s[0] - c0s[0] if r0s.size else 0
+    dtab, etab = geometry_tables(tbh, tbw, h)
     n = 0
     for b in range(r0s.size):
         if skip[b]:
@@ -438,14 +595,9 @@ def paint_level(img, r0s, r1s, c0s, c1s, kinds, ldds, poffs, prior, values, mask
             continue
         P = perimeter(r0, r1, c0, c1)
         nk = gather_boundary(r0, r1, c0, c1, values, mask, prior, poffs[b], seq, known)
-        j = ldds[b]
-        if j < 0:
-            luminance_seq(seq, P, sy)
-            j = ldd_index(r0, r1, c0, c1, sy[:P], h, scratch)
-            if nk == P:
-                ldds[b] = j  # a fully evaluated boundary never changes: cache its LDD
-        dr, dc = direction(j, h)
-        paint_element(img, r0, r1, c0, c1, seq, P, dr, dc)
+        j = paint_oriented(img, r0, r1, c0, c1, seq, P, sy, h, scratch, ldds[b], tbh, tbw, dtab, etab)
+        if nk == P:
+            ldds[b] = j  # a fully evaluated boundary never changes: cache its LDD
     return n
 
 
@@ -803,6 +955,7 @@ def paint_split(img, r0s, r1s, c0s, c1s, kinds, cplx, skip, half, values, mask, 
     sy = np.empty(max_p)
     scratch = np.empty(h)
     noprior = np.zeros((1, 3))
+    dtab, etab = geometry_tables(half, half, h)
     n = 0
     for b in range(r0s.size):
         if skip[b] or kinds[b] == 0 or not cplx[b]:
@@ -829,8 +982,5 @@ def paint_split(img, r0s, r1s, c0s, c1s, kinds, cplx, skip, half, values, mask, 
                     continue
                 P = perimeter(qa, qb, qc, qd)
                 gather_boundary(qa, qb, qc, qd, values, mask, noprior, -1, seq, known)
-                luminance_seq(seq, P, sy)
-                j = ldd_index(qa, qb, qc, qd, sy[:P], h, scratch)
-                dr, dc = direction(j, h)
-                paint_element(img, qa, qb, qc, qd, seq, P, dr, dc)
+                paint_oriented(img, qa, qb, qc, qd, seq, P, sy, h, scratch, -1, half, half, dtab, etab)
     return n

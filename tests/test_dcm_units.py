@@ -208,3 +208,42 @@ def test_coons_patch_keeps_the_evaluated_boundary_and_interpolates_the_gaps():
     np.testing.assert_array_equal(co[mask], img[mask])
     np.testing.assert_allclose(co[0, 2], 0.5 * (img[0, 0] + img[0, 4]), atol=1e-6)
     np.testing.assert_allclose(co[8, 2], 0.75 * img[8, 0] + 0.25 * img[8, 8], atol=1e-6)
+
+
+@pytest.mark.parametrize("bh, bw", [(8, 8), (4, 4), (2, 2), (5, 8), (1, 3)])
+def test_tabulated_geometry_paints_the_same_bits_as_the_direct_path(bh, bw):
+    # the painters tabulate the element geometry once per block size; nothing may depend on the table
+    from dcm import _kernels as K
+
+    h = 8
+    P = 2 * (bh + bw)
+    rng = np.random.default_rng(3)
+    seq = rng.random((P, 3)) * rng.choice([1e-3, 1.0, 1e3], size=(P, 1))
+    sy = np.empty(P)
+    K.luminance_seq(seq, P, sy)
+    dtab, etab = K.geometry_tables(bh, bw, h)
+    assert dtab.shape == (h, P, 8) and etab.shape == (h, max(bh - 1, 0) * max(bw - 1, 0), 7)
+    direct = np.empty(h)
+    K.discrepancy_kernel(0, bh, 0, bw, sy, h, direct)
+    tabbed = np.empty(h)
+    assert K.ldd_index_tab(sy, P, h, dtab, tabbed) == K.ldd_index(0, bh, 0, bw, sy, h, np.empty(h))
+    np.testing.assert_array_equal(tabbed, direct)
+    none8, none7 = np.empty((0, 0, 8)), np.empty((0, 0, 7))
+    for j in range(h):
+        # a block far from the origin: the geometry is block-relative, so the same table serves it
+        r0, c0 = 813, 1271
+        a = np.zeros((r0 + bh + 1, c0 + bw + 1, 3))
+        b = np.zeros_like(a)
+        K.paint_oriented(a, r0, r0 + bh, c0, c0 + bw, seq, P, sy, h, np.empty(h), j, bh, bw, dtab, etab)
+        K.paint_oriented(b, r0, r0 + bh, c0, c0 + bw, seq, P, sy, h, np.empty(h), j, -1, -1, none8, none7)
+        np.testing.assert_array_equal(a, b)
+        c = np.zeros((bh + 1, bw + 1, 3))
+        K.paint_oriented(c, 0, bh, 0, bw, seq, P, sy, h, np.empty(h), j, -1, -1, none8, none7)
+        np.testing.assert_array_equal(a[r0:, c0:], c)
+
+
+def test_geometry_is_not_tabulated_for_large_blocks():
+    from dcm import _kernels as K
+
+    dtab, etab = K.geometry_tables(64, 64, 8)
+    assert dtab.shape[0] == 0 and etab.shape[0] == 0
