@@ -6,8 +6,14 @@ Usage::
         [--checkpoint 6] [--split tune|confirm]
 
 Each value is the mean over the seeds of a run. ``--split`` keeps the scenes
-of that half of ``bench/configs/split.toml``. A stand-in until a leaderboard
-command exists; the ratio is ``target / min(others)`` per scene and metric.
+of that half of ``bench/configs/split.toml``. The ratio is ``target /
+min(others)`` per scene and metric, with errors below the reference's noise
+floor (``references.json``) counted as the floor, as ``dcm-bench
+leaderboard`` does: below it no difference can be told from the reference's
+own Monte Carlo error, so two such errors are a tie (ratio 1), not a ratio
+of two noises. ``dcm-bench leaderboard`` divides by the best of all
+samplers, the target included; this divides by the best of the others, so
+a ratio below 1 is a win.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import tomllib
 from collections import defaultdict
 from pathlib import Path
 
+from bench.leaderboard import read_floors
 from bench.results import ok_rows, read_results
 
 SPLIT = Path(__file__).resolve().parents[1] / "configs" / "split.toml"
@@ -46,9 +53,19 @@ def means(run_dirs, checkpoint):
     return {k: sum(v) / len(v) for k, v in acc.items()}
 
 
-def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None):
-    """Rows ``(scene, metric, target value, best other, its value, ratio)`` and ``{metric: geomean}``."""
+def floors(run_dirs):
+    """``{(scene, metric): noise floor}`` of the references of the runs (later runs win)."""
+    return {(scene, metric): v for d in run_dirs for scene, fl in read_floors(d).items()
+            for metric, v in fl.items() if v > 0}
+
+
+def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None, use_floor=True):
+    """Rows ``(scene, metric, target value, best other, its value, ratio, floored)`` and ``{metric: geomean}``.
+
+    ``floored``: the floor, where it raised either value (``use_floor``), else 0.
+    """
     m = means(run_dirs, checkpoint)
+    fl = floors(run_dirs) if use_floor else {}
     all_scenes = sorted({k[0] for k in m})
     if scenes is not None:
         all_scenes = [s for s in scenes if s in all_scenes]
@@ -60,8 +77,10 @@ def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None)
             if t is None or not cand:
                 continue
             best, who = min(cand)
-            ratio = t / best if best > 0 else math.inf
-            rows.append((s, metric, t, who, best, ratio))
+            f = fl.get((s, metric), 0.0)
+            lo = max(best, f)
+            ratio = max(t, f) / lo if lo > 0 else math.inf
+            rows.append((s, metric, t, who, best, ratio, f if min(t, best) < f else 0.0))
             logs[metric].append(math.log(ratio))
     geo = {k: math.exp(sum(v) / len(v)) for k, v in logs.items()}
     return rows, geo
@@ -74,13 +93,15 @@ def main(argv=None):
     ap.add_argument("--others", default=",".join(OTHERS))
     ap.add_argument("--checkpoint", type=float, default=6.0)
     ap.add_argument("--split", choices=("tune", "confirm"))
+    ap.add_argument("--no-floor", action="store_true", help="plain ratios, ignoring the references' noise floors")
     a = ap.parse_args(argv)
     scenes = split_scenes(a.split) if a.split else None
     rows, geo = table(a.runs, target=a.target, others=tuple(a.others.split(",")), checkpoint=a.checkpoint,
-                      scenes=scenes)
+                      scenes=scenes, use_floor=not a.no_floor)
     print(f"{'scene':<16} {'metric':<7} {a.target:>10} {'best other':>12} {'value':>10} {'ratio':>7}")
-    for s, metric, t, who, best, ratio in rows:
-        print(f"{s:<16} {metric:<7} {t:>10.4f} {who:>12} {best:>10.4f} {ratio:>7.3f}")
+    for s, metric, t, who, best, ratio, f in rows:
+        note = f"  (noise floor {f:.4g})" if f else ""
+        print(f"{s:<16} {metric:<7} {t:>10.4f} {who:>12} {best:>10.4f} {ratio:>7.3f}{note}")
     for metric, g in geo.items():
         wins = sum(1 for r in rows if r[1] == metric and r[5] < 1)
         n = sum(1 for r in rows if r[1] == metric)

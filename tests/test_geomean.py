@@ -1,0 +1,38 @@
+"""The split script's geometric-mean ratio to the best other sampler, on a hand-made run with known ratios."""
+
+import math
+
+import pytest
+
+from bench.benchmarks import geomean
+from test_leaderboard import write_run
+
+# scene -> sampler -> rel_l1 of two seeds, at 6%: dcm 0.5x on "a"; on "b" both below the noise floor.
+VALUES = {
+    "a": {"dcm": (0.10, 0.10), "painter": (0.20, 0.20)},
+    "b": {"dcm": (1e-5, 1e-5), "painter": (4e-6, 4e-6)},
+}
+FLOORS = {"a": {"rel_l1": 0.001}, "b": {"rel_l1": 1e-4}}
+
+
+def test_errors_below_the_noise_floor_are_a_tie(tmp_path):
+    run = write_run(tmp_path / "run", VALUES, FLOORS)
+    rows, geo = geomean.table([run], others=("painter",))
+    by_scene = {r[0]: r for r in rows}
+    assert by_scene["a"][5] == pytest.approx(0.5) and by_scene["a"][6] == 0.0
+    assert by_scene["b"][5] == pytest.approx(1.0) and by_scene["b"][6] == pytest.approx(1e-4)
+    assert geo["rel_l1"] == pytest.approx(math.sqrt(0.5))
+
+
+def test_plain_ratios_without_the_floor(tmp_path):
+    run = write_run(tmp_path / "run", VALUES, FLOORS)
+    rows, geo = geomean.table([run], others=("painter",), use_floor=False)
+    assert {r[0]: r[5] for r in rows}["b"] == pytest.approx(2.5)
+    assert geo["rel_l1"] == pytest.approx(math.sqrt(0.5 * 2.5))
+
+
+def test_a_target_above_the_floor_keeps_its_ratio_to_the_floor(tmp_path):
+    values = {"b": {"dcm": (3e-4, 3e-4), "painter": (4e-6, 4e-6)}}
+    run = write_run(tmp_path / "run", values, FLOORS)
+    rows, _ = geomean.table([run], others=("painter",))
+    assert rows[0][5] == pytest.approx(3.0)
