@@ -309,19 +309,24 @@ class DCMSampler(Sampler):
     def _luma(self, r, c):
         return self._vals[r, c] @ LUMA
 
-    def _contrast_edges(self, lv, idx):
-        """Mitchell contrast of the corner luminances above ``tc`` (Section 4.2)."""
-        g = np.stack([self._luma(lv.r0[idx], lv.c0[idx]), self._luma(lv.r0[idx], lv.c1[idx]),
-                      self._luma(lv.r1[idx], lv.c0[idx]), self._luma(lv.r1[idx], lv.c1[idx])])
+    def _corner_luma(self, lv, idx):
+        """(4, n) luminance of the corners of blocks ``idx``."""
+        return np.stack([self._luma(lv.r0[idx], lv.c0[idx]), self._luma(lv.r0[idx], lv.c1[idx]),
+                         self._luma(lv.r1[idx], lv.c0[idx]), self._luma(lv.r1[idx], lv.c1[idx])])
+
+    def _contrast(self, g, lv, idx):
+        """Mitchell contrast of the luminances ``g`` (k, n) of blocks ``idx`` above ``tc`` (Section 4.2),
+        with the ``abs_tc`` floor and the noise guard."""
         mx = g.max(axis=0)
         mn = g.min(axis=0)
         den = mx + mn
-        edge = (den > 0) & ((mx - mn) > self.config["tc"] * den)
-        if self._abs_floor > 0:
-            edge &= (mx - mn) > self._abs_floor
+        edge = (den > 0) & ((mx - mn) > self.config["tc"] * den) & ((mx - mn) > self._abs_floor)
         if self._noise is not None:
             edge &= (mx - mn) > self._noise_threshold(lv, idx)
         return edge
+
+    def _contrast_edges(self, lv, idx):
+        return self._contrast(self._corner_luma(lv, idx), lv, idx)
 
     def _probe(self, lv, edge):
         """Centre probes of smooth elementary blocks; a block whose centre breaks the contrast test is an edge block.
@@ -341,8 +346,7 @@ class DCMSampler(Sampler):
         sm = np.nonzero(~edge)[0]
         if sm.size == 0 or self._ybar <= 0:  # a black corner grid gives no level to probe against
             return edge
-        g = np.stack([self._luma(lv.r0[sm], lv.c0[sm]), self._luma(lv.r0[sm], lv.c1[sm]),
-                      self._luma(lv.r1[sm], lv.c0[sm]), self._luma(lv.r1[sm], lv.c1[sm])])
+        g = self._corner_luma(lv, sm)
         keep = g.mean(axis=0) >= float(self.config["probe_lum"]) * self._ybar
         sm, g = sm[keep], g[:, keep]
         order = np.argsort(-g.mean(axis=0), kind="stable")
@@ -351,13 +355,7 @@ class DCMSampler(Sampler):
         rc, cc = np.divmod(centre, W)
         yield self._new(centre)
         self._count(f"probed_{lv.size}", sm.size)
-        g = np.concatenate((g, self._luma(rc, cc)[None, :]))
-        mx = g.max(axis=0)
-        mn = g.min(axis=0)
-        den = mx + mn
-        hit = (den > 0) & ((mx - mn) > self.config["tc"] * den) & ((mx - mn) > self._abs_floor)
-        if self._noise is not None:
-            hit &= (mx - mn) > self._noise_threshold(lv, sm)
+        hit = self._contrast(np.concatenate((g, self._luma(rc, cc)[None, :])), lv, sm)
         self._count(f"probe_edge_{lv.size}", hit.sum())
         edge = edge.copy()
         edge[sm[hit]] = True
