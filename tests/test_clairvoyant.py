@@ -101,3 +101,19 @@ def test_main_rejects_bad_arguments(capsys):
     with pytest.raises(SystemExit):
         main(["--scene", "nosuchscene"])
     assert "valid scenes" in capsys.readouterr().err
+
+
+def test_main_scores_named_samplers_and_a_coarser_grid(tmp_path, capsys, scene_like):
+    ref = scene_like((36, 54))
+    path = tmp_path / "tiny.exr"
+    write_reference(path, ref)
+    out = tmp_path / "rows.json"
+    assert main(["--scene", str(path), "--checkpoints", "12", "--rounds", "3", "--grid", "16",
+                 "--sampler", "painter", "--sampler", "random", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "painter / clairvoyant" in text and "grid 16" in text
+    (row,) = json.loads(out.read_text())
+    assert row["grid"] == 16 and row["painter_rel_l1"] > 0 and row["random_rel_l1"] > row["rel_l1"]
+    with pytest.raises(SystemExit):
+        main(["--scene", str(path), "--sampler", "nosuch"])
+    assert "--sampler" in capsys.readouterr().err

@@ -1,7 +1,7 @@
 """How low the error can go at a pixel budget: a clairvoyant greedy sampler beside DCM, on one reference.
 
 Run: ``python -m bench.benchmarks.clairvoyant [--scene office --scene museum] [--quality default]
-[--checkpoints 4,6,8] [--rounds 200] [--json F]``.
+[--checkpoints 4,6,8] [--rounds 200] [--grid 8] [--sampler dcm --sampler painter ...] [--json F]``.
 
 The clairvoyant sampler reads the reference, which no sampler may do, so it
 is a diagnostic and never registered. It starts from the corner grid of
@@ -117,14 +117,14 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
     return out
 
 
-def _dcm_series(ref, checkpoints, *, scale):
+def _sampler_series(ref, checkpoints, spec, *, scale):
     from bench.metrics import compute_metrics
+    from bench.registry import make_sampler
     from bench.runner import output_image
-    from dcm import DCMSampler
     from oracle import PixelOracle
 
     H, W = ref.shape
-    s = DCMSampler().bind(PixelOracle(ref), seed=0)
+    s = make_sampler(spec).bind(PixelOracle(ref), seed=0)
     ref_out = output_image(ref.radiance, scale=scale)
     out = []
     for p in checkpoints:
@@ -140,6 +140,8 @@ def main(argv=None):
     ap.add_argument("--quality", default="default")
     ap.add_argument("--checkpoints", default="4,6,8", help="comma-separated percentages (default 4,6,8)")
     ap.add_argument("--rounds", type=int, default=200)
+    ap.add_argument("--grid", type=int, default=8, help="spacing of the starting corner grid (default 8, DCM's)")
+    ap.add_argument("--sampler", action="append", help="sampler scored beside it, seed 0 (repeatable; default dcm)")
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
     from bench.config import parse_checkpoints
@@ -157,6 +159,17 @@ def main(argv=None):
         ap.error(f"--checkpoints: {e}")
     if args.rounds < 1:
         ap.error(f"--rounds must be a positive integer, got {args.rounds}")
+    if args.grid < 1:
+        ap.error(f"--grid must be a positive integer, got {args.grid}")
+    from bench.registry import make_sampler
+    from oracle.errors import ConfigError
+
+    specs = args.sampler or ["dcm"]
+    for spec in specs:
+        try:
+            make_sampler(spec)
+        except (ConfigError, ValueError) as e:
+            ap.error(f"--sampler: {e}")
     try:
         sources = [scene_source(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
     except (ValueError, OSError) as e:
@@ -168,20 +181,29 @@ def main(argv=None):
         H, W = ref.shape
         print(f"{src.label} ({H}x{W} work px, output / {scale}): clairvoyant greedy, {args.rounds} rounds ...",
               file=sys.stderr, flush=True)
-        clair = clairvoyant_series(ref.radiance, pts, rounds=args.rounds, scale=scale)
-        print(f"{src.label}: DCM (seed 0) ...", file=sys.stderr, flush=True)
-        dcm = _dcm_series(ref, pts, scale=scale)
+        clair = clairvoyant_series(ref.radiance, pts, rounds=args.rounds, grid=args.grid, scale=scale)
+        series = {}
+        for spec in specs:
+            print(f"{src.label}: {spec} (seed 0) ...", file=sys.stderr, flush=True)
+            series[spec] = _sampler_series(ref, pts, spec, scale=scale)
         floor = reference_floor(ref, scale=scale, names=_METRICS)
         fl = "n/a" if floor is None else f"{floor['rel_l1']:.4f} / {floor['rel_l2']:.4f}"
-        print(f"\n{src.label}, {H}x{W}, noise floor (rel L1 / L2) {fl}")
-        print(f"{'pct':>5}  {'clairvoyant L1 / L2':>20}  {'dcm L1 / L2':>16}  dcm / clairvoyant (L1)")
-        for c, d in zip(clair, dcm):
-            print(f"{c['evaluated_pct']:5g}  {c['rel_l1']:10.4f} / {c['rel_l2']:.4f}  {d['rel_l1']:7.4f} / {d['rel_l2']:.4f}"
-                  f"  {d['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}")
-            rows.append({"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
-                         **c, "dcm_rel_l1": d["rel_l1"], "dcm_rel_l2": d["rel_l2"],
-                         "floor_rel_l1": None if floor is None else floor["rel_l1"],
-                         "floor_rel_l2": None if floor is None else floor["rel_l2"]})
+        print(f"\n{src.label}, {H}x{W}, grid {args.grid}, noise floor (rel L1 / L2) {fl}")
+        print(f"{'pct':>5}  {'clairvoyant L1 / L2':>20}" + "".join(f"  {spec + ' L1 / L2':>18}" for spec in specs)
+              + "".join(f"  {spec} / clairvoyant (L1)" for spec in specs))
+        for i, c in enumerate(clair):
+            line = f"{c['evaluated_pct']:5g}  {c['rel_l1']:10.4f} / {c['rel_l2']:.4f}"
+            line += "".join(f"  {series[spec][i]['rel_l1']:9.4f} / {series[spec][i]['rel_l2']:.4f}" for spec in specs)
+            line += "".join(f"  {series[spec][i]['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}" for spec in specs)
+            print(line)
+            row = {"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
+                   "grid": args.grid, **c}
+            for spec in specs:
+                row[f"{spec}_rel_l1"] = series[spec][i]["rel_l1"]
+                row[f"{spec}_rel_l2"] = series[spec][i]["rel_l2"]
+            row["floor_rel_l1"] = None if floor is None else floor["rel_l1"]
+            row["floor_rel_l2"] = None if floor is None else floor["rel_l2"]
+            rows.append(row)
     if args.json:
         atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
     return 0
