@@ -25,7 +25,7 @@ import numpy as np
 
 __all__ = ["clairvoyant_series", "main"]
 
-_METRICS = ("rel_l1", "rel_l2")
+_METRICS = ("rel_l1", "rel_l2", "flip")
 
 
 def _corner_grid(shape, step):
@@ -60,7 +60,8 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
     -------
     rows : list of dict
         One per checkpoint: ``evaluated_pct``, ``n_evaluated`` and the output
-        image's ``rel_l1`` and ``rel_l2``. A checkpoint below the starting
+        image's ``rel_l1``, ``rel_l2`` and ``flip`` (the greedy choice follows
+        L1 only, so its FLIP is no bound). A checkpoint below the starting
         grid is scored on the first ``n`` pixels of the grid in raster order.
     """
     from bench.config import parse_checkpoints
@@ -187,22 +188,27 @@ def main(argv=None):
             print(f"{src.label}: {spec} (seed 0) ...", file=sys.stderr, flush=True)
             series[spec] = _sampler_series(ref, pts, spec, scale=scale)
         floor = reference_floor(ref, scale=scale, names=_METRICS)
-        fl = "n/a" if floor is None else f"{floor['rel_l1']:.4f} / {floor['rel_l2']:.4f}"
-        print(f"\n{src.label}, {H}x{W}, grid {args.grid}, noise floor (rel L1 / L2) {fl}")
-        print(f"{'pct':>5}  {'clairvoyant L1 / L2':>20}" + "".join(f"  {spec + ' L1 / L2':>18}" for spec in specs)
+        fl = "n/a" if floor is None else "/".join(f"{floor[k]:.4f}" for k in _METRICS)
+        print(f"\n{src.label}, {H}x{W}, grid {args.grid}, noise floor (rel L1/L2/FLIP) {fl}")
+        print(f"{'pct':>5}  {'clairvoyant L1/L2/FLIP':>22}" + "".join(f"  {spec + ' L1/L2/FLIP':>22}" for spec in specs)
               + "".join(f"  {spec} / clairvoyant (L1)" for spec in specs))
+
+        def trio(m):
+            return "/".join(f"{m[k]:.4f}" for k in _METRICS)
+
         for i, c in enumerate(clair):
-            line = f"{c['evaluated_pct']:5g}  {c['rel_l1']:10.4f} / {c['rel_l2']:.4f}"
-            line += "".join(f"  {series[spec][i]['rel_l1']:9.4f} / {series[spec][i]['rel_l2']:.4f}" for spec in specs)
+            line = f"{c['evaluated_pct']:5g}  {trio(c):>22}"
+            line += "".join(f"  {trio(series[spec][i]):>22}" for spec in specs)
             line += "".join(f"  {series[spec][i]['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}" for spec in specs)
             print(line)
             row = {"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
                    "grid": args.grid, **c}
             for spec in specs:
                 row[f"{spec}_rel_l1"] = series[spec][i]["rel_l1"]
-                row[f"{spec}_rel_l2"] = series[spec][i]["rel_l2"]
-            row["floor_rel_l1"] = None if floor is None else floor["rel_l1"]
-            row["floor_rel_l2"] = None if floor is None else floor["rel_l2"]
+                for k in _METRICS[1:]:
+                    row[f"{spec}_{k}"] = series[spec][i][k]
+            for k in _METRICS:
+                row[f"floor_{k}"] = None if floor is None else floor[k]
             rows.append(row)
     if args.json:
         atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
