@@ -377,8 +377,10 @@ def paint_element(img, r0, r1, c0, c1, seq, P, dr, dc):
 
 
 # Blocks of one size share their element geometry (block-relative
-# coordinates), so the painters tabulate it once per call for the size most
-# blocks have; bit for bit the same as computing it per block.
+# coordinates), so the painters tabulate it once per call for the level's
+# regular size (its first block's; the quads' for complex blocks), bit for
+# bit what each block would compute. Coarse levels have few blocks and large
+# tables: not tabulated.
 _TAB_MAX_AREA = 33 * 33
 
 
