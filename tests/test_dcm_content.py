@@ -240,6 +240,9 @@ def test_last_bits_jitter_moves_half_of_the_values_by_one_ulp():
     assert 0.45 < moved.mean() < 0.55
     np.testing.assert_array_equal(j[moved], np.nextafter(img[moved], np.float32(np.inf)))
     assert j.dtype == np.float32
+    k = jittered(Reference(img), rel=1e-4).radiance
+    assert k.dtype == np.float32 and ((k != img) == moved).all()  # the same values, by the same seed
+    np.testing.assert_allclose(k[moved], img[moved] * np.float32(1 + 1e-4), rtol=1e-7)
 
 
 def fine_texture(H=65, W=97):
