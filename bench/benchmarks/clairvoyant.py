@@ -143,7 +143,7 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=200)
     ap.add_argument("--grid", type=int, default=8, help="spacing of the starting corner grid (default 8, DCM's)")
     ap.add_argument("--sampler", action="append", help="sampler scored beside it, seed 0 (repeatable; default dcm)")
-    ap.add_argument("--json", help="also write the rows to this JSON file")
+    ap.add_argument("--json", help="also write the rows to this JSON file (rewritten after each scene)")
     args = ap.parse_args(argv)
     from bench.config import parse_checkpoints
     from bench.runner import (
@@ -210,8 +210,9 @@ def main(argv=None):
             for k in _METRICS:
                 row[f"floor_{k}"] = None if floor is None else floor[k]
             rows.append(row)
-    if args.json:
-        atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
+        if args.json:
+            # after every scene: a long run that is interrupted keeps the scenes it finished
+            atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
     return 0
 
 
