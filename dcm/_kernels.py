@@ -78,15 +78,6 @@ def sample_seq(seq, P, t, ch):
 
 
 @njit(cache=True)
-def sample_seq1(seq, P, t):
-    """Linear interpolation of the cyclic 1-D sequence at parameter ``t``."""
-    k0 = int(np.floor(t))
-    a = t - k0
-    k0 = k0 % P
-    return (1.0 - a) * seq[k0] + a * seq[(k0 + 1) % P]
-
-
-@njit(cache=True)
 def gather_boundary(r0, r1, c0, c1, values, mask, prior, poff, out, known):
     """Fill ``out[:P]`` with the block's boundary RGB; return the number of evaluated pixels.
 
@@ -283,12 +274,62 @@ def disc_entry(bh, bw, dr, dc, k):
 
 
 @njit(cache=True)
-def disc_term(seq_y, P, k, kind, qa, qb, a):
-    """``|f(x) - f(x')|`` of boundary pixel ``k`` for one :func:`disc_entry`."""
-    if kind == 2:
-        ref = (1.0 - a) * sample_seq1(seq_y, P, qa) + a * sample_seq1(seq_y, P, qb)
-        return abs(seq_y[k] - ref)
-    return abs(seq_y[k] - sample_seq1(seq_y, P, qa))
+def _seq_point(P, t, out, o):
+    """``out[o:o + 3] = (k0, k1, a)``: :func:`sample_seq` at ``t`` is ``(1 - a) seq[k0] + a seq[k1]``."""
+    k0 = int(np.floor(t))
+    a = t - k0
+    k0 = k0 % P
+    out[o] = k0
+    out[o + 1] = (k0 + 1) % P
+    out[o + 2] = a
+
+
+@njit(cache=True)
+def disc_resolved(bh, bw, dr, dc, k, e):
+    """:func:`disc_entry` into ``e[:8]`` as ``(kind, k0, k1, a0, k0', k1', a1, a)``, the contour
+    parameters resolved by :func:`_seq_point`."""
+    kind, qa, qb, a = disc_entry(bh, bw, dr, dc, k)
+    e[0] = kind
+    if kind != 0:
+        P = 2 * (bh + bw)
+        _seq_point(P, qa, e, 1)
+        _seq_point(P, qb, e, 4)
+        e[7] = a
+
+
+@njit(cache=True)
+def disc_term(seq_y, k, e):
+    """``|f(x) - f(x')|`` of boundary pixel ``k`` for a resolved entry ``e`` whose kind is not 0."""
+    fa = (1.0 - e[3]) * seq_y[int(e[1])] + e[3] * seq_y[int(e[2])]
+    if int(e[0]) == 2:
+        fb = (1.0 - e[6]) * seq_y[int(e[4])] + e[6] * seq_y[int(e[5])]
+        return abs(seq_y[k] - ((1.0 - e[7]) * fa + e[7] * fb))
+    return abs(seq_y[k] - fa)
+
+
+@njit(cache=True)
+def discrepancies_from(seq_y, P, h, dtab, out):
+    """``out[i] = d_i`` from resolved entries ``dtab[i, k]`` (``inf`` where no pixel pairs)."""
+    for i in range(h):
+        s = 0.0
+        n = 0
+        for k in range(P):
+            if dtab[i, k, 0] != 0:
+                s += disc_term(seq_y, k, dtab[i, k])
+                n += 1
+        out[i] = s / n if n > 0 else np.inf
+
+
+@njit(cache=True)
+def disc_table(bh, bw, h):
+    """``(h, P, 8)`` resolved discrepancy entries of every direction of a ``bh x bw`` block."""
+    P = 2 * (bh + bw)
+    dtab = np.zeros((h, P, 8))
+    for i in range(h):
+        dr, dc = direction(i, h)
+        for k in range(P):
+            disc_resolved(bh, bw, dr, dc, k, dtab[i, k])
+    return dtab
 
 
 @njit(cache=True)
@@ -297,14 +338,15 @@ def discrepancy_kernel(r0, r1, c0, c1, seq_y, h, out):
     bh = r1 - r0
     bw = c1 - c0
     P = perimeter(r0, r1, c0, c1)
+    e = np.zeros(8)
     for i in range(h):
         dr, dc = direction(i, h)
         s = 0.0
         n = 0
         for k in range(P):
-            kind, qa, qb, a = disc_entry(bh, bw, dr, dc, k)
-            if kind != 0:
-                s += disc_term(seq_y, P, k, kind, qa, qb, a)
+            disc_resolved(bh, bw, dr, dc, k, e)
+            if e[0] != 0:
+                s += disc_term(seq_y, k, e)
                 n += 1
         out[i] = s / n if n > 0 else np.inf
 
@@ -340,8 +382,21 @@ def element_entry(bh, bw, dr, dc, rr, cc):
 
 
 @njit(cache=True)
-def element_value(seq, P, tp, tq, a, ch):
-    return (1.0 - a) * sample_seq(seq, P, tp, ch) + a * sample_seq(seq, P, tq, ch)
+def element_resolved(bh, bw, dr, dc, rr, cc, e):
+    """:func:`element_entry` into ``e[:7]`` as ``(k0, k1, ap, k0', k1', aq, a)`` (:func:`_seq_point`)."""
+    tp, tq, a = element_entry(bh, bw, dr, dc, rr, cc)
+    P = 2 * (bh + bw)
+    _seq_point(P, tp, e, 0)
+    _seq_point(P, tq, e, 3)
+    e[6] = a
+
+
+@njit(cache=True)
+def element_value(seq, e, ch):
+    """Channel ``ch`` of the element at the pixel of a resolved entry ``e``."""
+    fp = (1.0 - e[2]) * seq[int(e[0]), ch] + e[2] * seq[int(e[1]), ch]
+    fq = (1.0 - e[5]) * seq[int(e[3]), ch] + e[5] * seq[int(e[4]), ch]
+    return (1.0 - e[6]) * fp + e[6] * fq
 
 
 @njit(cache=True)
@@ -352,9 +407,10 @@ def element_at(r0, r1, c0, c1, seq, P, dr, dc, pr, pc, out):
         for ch in range(3):
             out[ch] = sample_seq(seq, P, t, ch)
         return
-    tp, tq, a = element_entry(r1 - r0, c1 - c0, dr, dc, pr - r0, pc - c0)
+    e = np.empty(7)
+    element_resolved(r1 - r0, c1 - c0, dr, dc, pr - r0, pc - c0, e)
     for ch in range(3):
-        out[ch] = element_value(seq, P, tp, tq, a, ch)
+        out[ch] = element_value(seq, e, ch)
 
 
 @njit(cache=True)
@@ -368,112 +424,42 @@ def paint_boundary(img, r0, r1, c0, c1, seq, P):
 @njit(cache=True)
 def paint_element(img, r0, r1, c0, c1, seq, P, dr, dc):
     paint_boundary(img, r0, r1, c0, c1, seq, P)
-    tmp = np.empty(3)
+    e = np.empty(7)
     for r in range(r0 + 1, r1):
         for c in range(c0 + 1, c1):
-            element_at(r0, r1, c0, c1, seq, P, dr, dc, r, c, tmp)
+            element_resolved(r1 - r0, c1 - c0, dr, dc, r - r0, c - c0, e)
             for ch in range(3):
-                img[r, c, ch] = tmp[ch]
+                img[r, c, ch] = element_value(seq, e, ch)
 
 
 # Blocks of one size share their element geometry (block-relative
 # coordinates), so the painters tabulate it once per call for the level's
-# regular size (its first block's; the quads' for complex blocks), bit for
-# bit what each block would compute. Coarse levels have few blocks and large
-# tables: not tabulated.
+# regular size (its first block's; the quads' for complex blocks), with the
+# same resolved entries each block would compute. Coarse levels have few
+# blocks and large tables: not tabulated.
 _TAB_MAX_AREA = 33 * 33
-
-
-@njit(cache=True)
-def _seq_point(P, t, out, o):
-    """``out[o:o + 3] = (k0, k1, a)``: :func:`sample_seq` at ``t`` is ``(1 - a) seq[k0] + a seq[k1]``."""
-    k0 = int(np.floor(t))
-    a = t - k0
-    k0 = k0 % P
-    out[o] = k0
-    out[o + 1] = (k0 + 1) % P
-    out[o + 2] = a
 
 
 @njit(cache=True)
 def geometry_tables(bh, bw, h):
     """Discrepancy and element entries of every direction of a ``bh x bw`` block.
 
-    Returns ``(dtab, etab)``. ``dtab[i, k]`` is :func:`disc_entry` of
-    boundary pixel ``k``: ``(kind, k0, k1, a0, k0', k1', a1, a)`` with the
-    contour parameters resolved by :func:`_seq_point`. ``etab[i, m]`` is
-    :func:`element_entry` of interior pixel ``m`` in raster order, resolved
-    the same way: ``(k0, k1, ap, k0', k1', aq, a)``. Indices are stored as
-    floats. Both are empty when the block is larger than ``_TAB_MAX_AREA``
-    pixels.
+    Returns ``(dtab, etab)``: ``dtab`` is :func:`disc_table`, ``etab[i, m]``
+    the :func:`element_resolved` entry of interior pixel ``m`` (raster
+    order) for direction ``i``. Both are empty when the block is larger
+    than ``_TAB_MAX_AREA`` pixels.
     """
     if (bh + 1) * (bw + 1) > _TAB_MAX_AREA or bh < 1 or bw < 1:
         return np.empty((0, 0, 8)), np.empty((0, 0, 7))
-    P = 2 * (bh + bw)
-    dtab = np.zeros((h, P, 8))
     etab = np.empty((h, (bh - 1) * (bw - 1), 7))
     for i in range(h):
         dr, dc = direction(i, h)
-        for k in range(P):
-            kind, qa, qb, a = disc_entry(bh, bw, dr, dc, k)
-            dtab[i, k, 0] = kind
-            if kind != 0:
-                _seq_point(P, qa, dtab[i, k], 1)
-                _seq_point(P, qb, dtab[i, k], 4)
-                dtab[i, k, 7] = a
         m = 0
         for rr in range(1, bh):
             for cc in range(1, bw):
-                tp, tq, a = element_entry(bh, bw, dr, dc, rr, cc)
-                _seq_point(P, tp, etab[i, m], 0)
-                _seq_point(P, tq, etab[i, m], 3)
-                etab[i, m, 6] = a
+                element_resolved(bh, bw, dr, dc, rr, cc, etab[i, m])
                 m += 1
-    return dtab, etab
-
-
-@njit(cache=True)
-def ldd_index_tab(seq_y, P, h, dtab, scratch):
-    """:func:`ldd_index` from a :func:`geometry_tables` discrepancy table."""
-    for i in range(h):
-        s = 0.0
-        n = 0
-        for k in range(P):
-            e = dtab[i, k]
-            kind = int(e[0])
-            if kind == 0:
-                continue
-            fa = (1.0 - e[3]) * seq_y[int(e[1])] + e[3] * seq_y[int(e[2])]
-            if kind == 2:
-                fb = (1.0 - e[6]) * seq_y[int(e[4])] + e[6] * seq_y[int(e[5])]
-                s += abs(seq_y[k] - ((1.0 - e[7]) * fa + e[7] * fb))
-            else:
-                s += abs(seq_y[k] - fa)
-            n += 1
-        scratch[i] = s / n if n > 0 else np.inf
-    return least_index(scratch, h)
-
-
-@njit(cache=True)
-def paint_element_tab(img, r0, r1, c0, c1, seq, P, etab_j):
-    """:func:`paint_element` from the element table of one direction."""
-    paint_boundary(img, r0, r1, c0, c1, seq, P)
-    m = 0
-    for r in range(r0 + 1, r1):
-        for c in range(c0 + 1, c1):
-            e = etab_j[m]
-            p0 = int(e[0])
-            p1 = int(e[1])
-            q0 = int(e[3])
-            q1 = int(e[4])
-            ap = e[2]
-            aq = e[5]
-            a = e[6]
-            for ch in range(3):
-                fp = (1.0 - ap) * seq[p0, ch] + ap * seq[p1, ch]
-                fq = (1.0 - aq) * seq[q0, ch] + aq * seq[q1, ch]
-                img[r, c, ch] = (1.0 - a) * fp + a * fq
-            m += 1
+    return disc_table(bh, bw, h), etab
 
 
 @njit(cache=True)
@@ -481,20 +467,27 @@ def paint_oriented(img, r0, r1, c0, c1, seq, P, sy, h, scratch, j, tbh, tbw, dta
     """Paint the oriented element of a block from its gathered boundary; return the LDD used.
 
     ``j < 0``: the LDD of the boundary is found first. Blocks of the
-    tabulated size ``tbh x tbw`` use the tables.
+    tabulated size ``tbh x tbw`` read the tables (:func:`geometry_tables`).
     """
     tab = r1 - r0 == tbh and c1 - c0 == tbw and etab.shape[0] > 0
     if j < 0:
         luminance_seq(seq, P, sy)
         if tab:
-            j = ldd_index_tab(sy, P, h, dtab, scratch)
+            discrepancies_from(sy, P, h, dtab, scratch)
+            j = least_index(scratch, h)
         else:
             j = ldd_index(r0, r1, c0, c1, sy[:P], h, scratch)
-    if tab:
-        paint_element_tab(img, r0, r1, c0, c1, seq, P, etab[j])
-    else:
+    if not tab:
         dr, dc = direction(j, h)
         paint_element(img, r0, r1, c0, c1, seq, P, dr, dc)
+        return j
+    paint_boundary(img, r0, r1, c0, c1, seq, P)
+    m = 0
+    for r in range(r0 + 1, r1):
+        for c in range(c0 + 1, c1):
+            for ch in range(3):
+                img[r, c, ch] = element_value(seq, etab[j, m], ch)
+            m += 1
     return j
 
 

@@ -226,8 +226,9 @@ def test_tabulated_geometry_paints_the_same_bits_as_the_direct_path(bh, bw):
     direct = np.empty(h)
     K.discrepancy_kernel(0, bh, 0, bw, sy, h, direct)
     tabbed = np.empty(h)
-    assert K.ldd_index_tab(sy, P, h, dtab, tabbed) == K.ldd_index(0, bh, 0, bw, sy, h, np.empty(h))
+    K.discrepancies_from(sy, P, h, dtab, tabbed)
     np.testing.assert_array_equal(tabbed, direct)
+    assert K.least_index(tabbed, h) == K.ldd_index(0, bh, 0, bw, sy, h, np.empty(h))
     none8, none7 = np.empty((0, 0, 8)), np.empty((0, 0, 7))
     for j in range(h):
         # a block far from the origin: the geometry is block-relative, so the same table serves it
