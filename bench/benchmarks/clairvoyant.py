@@ -118,21 +118,15 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
     return out
 
 
-def _sampler_series(ref, checkpoints, spec, *, scale):
-    from bench.metrics import compute_metrics
-    from bench.registry import make_sampler
-    from bench.runner import output_image
-    from oracle import PixelOracle
+def _sampler_series(ref, checkpoints, spec, *, scale, label):
+    """The runner's own scoring of ``spec`` (seed 0) at ``checkpoints``: one dict of metrics each."""
+    from bench.runner import run_one
 
-    H, W = ref.shape
-    s = make_sampler(spec).bind(PixelOracle(ref), seed=0)
-    ref_out = output_image(ref.radiance, scale=scale)
-    out = []
-    for p in checkpoints:
-        s.run_to(min(H * W, max(1, int(round(p / 100 * H * W)))))
-        m = compute_metrics(ref_out, output_image(s.reconstruct(), scale=scale), names=_METRICS)
-        out.append({k: float(v) for k, v in m.items()})
-    return out
+    rows = run_one(ref, spec, 0, checkpoints, scene=label, scale=scale)
+    bad = [r for r in rows if r["status"] != "ok"]
+    if bad:
+        raise RuntimeError(f"{spec} on {label}: {bad[0]['error']}")
+    return [{k: float(r[k]) for k in _METRICS} for r in rows]
 
 
 def main(argv=None):
@@ -186,7 +180,7 @@ def main(argv=None):
         series = {}
         for spec in specs:
             print(f"{src.label}: {spec} (seed 0) ...", file=sys.stderr, flush=True)
-            series[spec] = _sampler_series(ref, pts, spec, scale=scale)
+            series[spec] = _sampler_series(ref, pts, spec, scale=scale, label=src.label)
         floor = reference_floor(ref, scale=scale, names=_METRICS)
         fl = "n/a" if floor is None else "/".join(f"{floor[k]:.4f}" for k in _METRICS)
         print(f"\n{src.label}, {H}x{W}, grid {args.grid}, noise floor (rel L1/L2/FLIP) {fl}")
@@ -204,9 +198,7 @@ def main(argv=None):
             row = {"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
                    "grid": args.grid, **c}
             for spec in specs:
-                row[f"{spec}_rel_l1"] = series[spec][i]["rel_l1"]
-                for k in _METRICS[1:]:
-                    row[f"{spec}_{k}"] = series[spec][i][k]
+                row.update({f"{spec}_{k}": series[spec][i][k] for k in _METRICS})
             for k in _METRICS:
                 row[f"floor_{k}"] = None if floor is None else floor[k]
             rows.append(row)

@@ -24,10 +24,7 @@ import dataclasses
 
 import numpy as np
 
-from bench.metrics import rel_l1
-from bench.registry import make_sampler
-from bench.runner import load_reference, output_image, scale_of, scene_source
-from oracle import PixelOracle
+from bench.runner import load_reference, output_image, run_one, scale_of, scene_source
 
 DEFAULT_SAMPLERS = ("dcm", "painter", "adaptive", "stratified", "random")
 
@@ -42,12 +39,11 @@ def jittered(ref, *, seed=1, rel=0.0):
 
 
 def rel_l1_at(ref, spec, pct, *, scored_against, seed=0):
-    oracle = PixelOracle(ref)
-    s = make_sampler(spec)
-    s.bind(oracle, seed=seed)
-    s.run_to(int(round(pct / 100 * oracle.n_pixels)))
-    scale = scale_of(ref)
-    return rel_l1(scored_against, output_image(s.reconstruct(), scale=scale))
+    """rel L1 of ``spec`` on ``ref`` at ``pct``, scored by the runner against ``scored_against``."""
+    (row,) = run_one(ref, spec, seed, [pct], scene="last_bits", reference_out=scored_against)
+    if row["status"] != "ok":
+        raise RuntimeError(f"{spec}: {row['error']}")
+    return float(row["rel_l1"])
 
 
 def main(argv=None):
