@@ -32,7 +32,7 @@ Error estimate (``error``)
 
 (exposure 1: our radiance is used as is). ``'relative'`` divides by
 ``1e-4 + I_r + I_g + I_b`` instead: a plain relative error, which weighs dark
-pixels as the relative metrics of :mod:`bench.metrics` do.
+pixels as the relative metrics of :mod:`bench.measure.metrics` do.
 
 The half estimate ``A`` is the mean of the passes with even index (0, 2,
 4, ...) of each pixel, as the Mitsuba PR keeps every other sample (Cycles

@@ -40,7 +40,7 @@ from ._kernels import (
 from .blocks import corner_flat, elementary_level, lattice, quad_level, subdivision_levels
 from .contour import LUMA
 from .elements import EDGE, LAZY, SMOOTH
-from .tests_simplicity import tangent_difference
+from .simplicity import tangent_difference
 
 __all__ = ["DCMSampler", "DCMPaperSampler"]
 

@@ -318,7 +318,7 @@ class PixelOracle:
         A renderer that averages samples per pixel knows their spread at no
         extra cost. Here it comes from the reference's two independent halves:
         ``|Y(h0) - Y(h1)| / 2`` (Rec. 709 luminance) has the variance of the
-        reference's own Monte Carlo error (see ``bench.metrics.noise_floor``),
+        reference's own Monte Carlo error (see ``bench.measure.metrics.noise_floor``),
         a one-degree-of-freedom estimate, so callers should pool it over
         several pixels.
 

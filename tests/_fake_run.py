@@ -1,4 +1,4 @@
-"""A small synthetic run directory in the layout the runner writes (bench/layout.py), for plot and report tests.
+"""A small synthetic run directory in the layout the runner writes (bench/store/layout.py), for plot and report tests.
 
 The approximations are the reference plus noise that shrinks as more pixels are
 evaluated, so every metric column is consistent with the stored artifacts, and
@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 
-from bench.layout import RunLayout
+from bench.store.layout import RunLayout
 
 COLUMNS = (
     "scene", "sampler", "params", "seed", "checkpoint_pct", "evaluated_pct", "n_evaluated", "n_requests",

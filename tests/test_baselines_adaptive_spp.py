@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from baselines.adaptive_spp import AdaptiveSppSampler, grow_mask, pixel_error
-from bench import registry
-from bench.metrics import relmse
+from bench.run import registry
+from bench.measure.metrics import relmse
 from oracle import PixelOracle, SamplerError
 from oracle.noisy import NoisyStack, NoisyStackOracle
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.registry import make_sampler
+from bench.run.registry import make_sampler
 from oracle.core import PixelOracle, Reference
 from oracle.protocol import SamplerError
 

@@ -103,7 +103,7 @@ def test_confidence_stage_mark_comes_once_the_edge_is_located(step_edge):
 
 
 def test_default_reconstruction_is_the_toolkit_linear_one(step_edge):
-    from bench.registry import make_sampler
+    from bench.run.registry import make_sampler
 
     ref = Reference(step_edge((23, 31), 10))
     a = run(ref, 90)

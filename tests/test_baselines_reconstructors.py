@@ -12,7 +12,7 @@ from baselines.reconstructors import (
     biharmonic_fill,
     fsr_fill,
 )
-from bench.registry import make_reconstructor, make_sampler
+from bench.run.registry import make_reconstructor, make_sampler
 from oracle.core import PixelOracle, Reference
 from oracle.protocol import SamplerError
 

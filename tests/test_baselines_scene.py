@@ -23,7 +23,7 @@ def rel_l1(a, b):
 
 
 def run_spec(spec, ref, frac, *, seed=0):
-    from bench.registry import make_sampler
+    from bench.run.registry import make_sampler
 
     oracle = PixelOracle(ref)
     s = make_sampler(spec).bind(oracle, seed=seed)

@@ -1,10 +1,10 @@
-"""The brightest-pixels split of rel L1 (bench/benchmarks/bright_share.py) on images whose answer is known."""
+"""The brightest-pixels split of rel L1 (studies/bright_share.py) on images whose answer is known."""
 
 import numpy as np
 import pytest
 from _fake_run import make_fake_run
 
-from bench.benchmarks.bright_share import bright_share, main
+from studies.bright_share import bright_share, main
 
 
 def test_known_split():

@@ -6,8 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from bench import check, cli
-from bench.results import COLUMNS, append_rows
+from bench import cli
+
+from bench.score import check
+from bench.store.results import COLUMNS, append_rows
 from oracle.errors import ConfigError
 
 # Hand-made rows with known means: two seeds per (sampler, checkpoint).

@@ -4,7 +4,7 @@ import pytest
 from test_leaderboard import write_run
 
 from bench import cli
-from bench.check import check_run, load_thresholds, update_thresholds
+from bench.score.check import check_run, load_thresholds, update_thresholds
 
 
 def statements(tmp_path, text):

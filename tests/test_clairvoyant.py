@@ -1,4 +1,4 @@
-"""The clairvoyant greedy probe (bench.benchmarks.clairvoyant): known answers on synthetic images."""
+"""The clairvoyant greedy probe (studies.clairvoyant): known answers on synthetic images."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from bench.benchmarks.clairvoyant import clairvoyant_series, main
-from bench.registry import sampler_names
+from studies.clairvoyant import clairvoyant_series, main
+from bench.run.registry import sampler_names
 from oracle.io.exr import write_reference
 from oracle.reconstruct import linear_fill
 

@@ -8,7 +8,11 @@ import numpy as np
 import pytest
 from test_runner import tiny_reference, write_exr
 
-from bench import cli, config, results
+from bench import cli
+
+from bench.run import config
+
+from bench.store import results
 
 
 @pytest.fixture(scope="module")

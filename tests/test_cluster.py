@@ -21,9 +21,13 @@ import numpy as np
 import pytest
 from test_runner import REPO, tiny_reference, write_exr
 
-from bench import cli, cluster, registry, results, runner
-from bench.layout import RunLayout
-from bench.metrics import rel_l1
+from bench import cli
+
+from bench.run import cluster, registry, runner
+
+from bench.store import results
+from bench.store.layout import RunLayout
+from bench.measure.metrics import rel_l1
 from oracle.errors import ConfigError, SceneError
 
 distributed = pytest.importorskip("distributed")
@@ -164,7 +168,7 @@ def test_cluster_rows_and_artifacts_equal_the_local_run_to_the_last_digit(tmp_pa
     assert "scheduler" not in json.loads((tmp_path / "local" / "manifest.json").read_text())
     # The reference travelled to the workers once and they kept it: each one that ran a task holds it.
     digest = tiny_reference().digest()
-    held = client.run(lambda: list(__import__("bench.cluster").cluster._FILTERED))
+    held = client.run(lambda: list(__import__("bench.run.cluster").cluster._FILTERED))
     assert held and all(v in ([], [digest]) for v in held.values()) and [digest] in held.values()
 
 

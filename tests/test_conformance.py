@@ -9,7 +9,7 @@ mask and image, and 100% gives the reference exactly, on odd sizes too.
 import numpy as np
 import pytest
 
-from bench import registry
+from bench.run import registry
 from oracle import PixelOracle
 
 # Slow reconstructors are exercised on a smaller image; their cost grows fast with size.

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from bench import registry
+from bench.run import registry
 from dcm import DCMSampler
 from dcm.elements import SMOOTH
 from oracle import PixelOracle, Reference
@@ -220,7 +220,7 @@ def test_centres_are_off_by_default_and_in_dcm_paper():
 
 
 def test_budget_diagnostic_splits_the_budget_and_the_error_over_the_blocks():
-    from bench.benchmarks.dcm_budget import budget_table
+    from studies.dcm_budget import budget_table
 
     rows, rel, counts = budget_table(Reference(hats_on_a_ramp()), "dcm", 20.0)
     by = {label: (edge, budget, l1) for label, edge, budget, l1 in rows}
@@ -232,7 +232,7 @@ def test_budget_diagnostic_splits_the_budget_and_the_error_over_the_blocks():
 
 
 def test_last_bits_jitter_moves_half_of_the_values_by_one_ulp():
-    from bench.benchmarks.last_bits import jittered
+    from studies.last_bits import jittered
 
     img = hats_on_a_ramp()
     j = jittered(Reference(img)).radiance

@@ -5,7 +5,7 @@ import pytest
 
 from dcm import DCMSampler
 from dcm.elements import EDGE
-from dcm.tests_simplicity import zero_order
+from dcm.simplicity import zero_order
 from oracle import OracleError, PixelOracle, Reference, SamplerError
 from oracle.noisy import NoisyStack, NoisyStackOracle
 

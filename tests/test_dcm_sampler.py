@@ -125,7 +125,7 @@ def test_checkpoint_inside_subdivision_is_valid_and_improves(ramp):
 
 
 def scene(H=96, W=128, seed=0):
-    from bench.benchmarks.dcm_speed import scene_like
+    from studies.dcm_speed import scene_like
 
     return scene_like((H, W), seed=seed)
 

@@ -6,7 +6,7 @@ import pytest
 from dcm.contour import boundary_pixels, boundary_values
 from dcm.elements import bilinear_image, coons_image, element_image
 from dcm.ldd import discrepancies, least_discrepancy_direction
-from dcm.tests_simplicity import object_test, tangent_difference, zero_order
+from dcm.simplicity import object_test, tangent_difference, zero_order
 
 # Step edges through a point near the centre of a 9x9 block, off the pixel grid: no pixel on the edge.
 EDGE_POINT = (4.3, 3.79)

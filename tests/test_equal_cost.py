@@ -8,9 +8,13 @@ import json
 import numpy as np
 import pytest
 
-from bench import equal_cost, plots, results
+from bench.cost import equal_cost
+
+from bench.show import plots
+
+from bench.store import results
 from bench.cli import main
-from bench.results import COLUMNS
+from bench.store.results import COLUMNS
 from oracle.noisy import NoisyStack
 
 N_SPP = 4

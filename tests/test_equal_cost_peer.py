@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench import equal_cost
-from bench.equal_cost_table import cost_table, format_table, write_tables
+from bench.cost import equal_cost
+from bench.cost.equal_cost_table import cost_table, format_table, write_tables
 from oracle.noisy import NoisyStack
 
 N_SPP = 4

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from bench.benchmarks import geomean
+from studies import geomean
 from test_leaderboard import write_run
 
 # scene -> sampler -> rel_l1 of two seeds, at 6%: dcm 0.5x on "a"; on "b" both below the noise floor.

@@ -13,7 +13,7 @@ import pytest
 from PIL import Image
 
 from bench.cli import main
-from bench.tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
+from bench.measure.tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
 from oracle import Reference
 from oracle.io.exr import write_reference
 

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from bench import cli
-from bench.leaderboard import (
+from bench.score.leaderboard import (
     CSV_COLUMNS,
     leaderboard,
     pixels_to_target,
@@ -15,7 +15,7 @@ from bench.leaderboard import (
     run_leaderboard,
     scene_table,
 )
-from bench.results import COLUMNS, read_results
+from bench.store.results import COLUMNS, read_results
 
 # scene -> sampler -> rel_l1 of seeds 0 and 1, at 6%.
 VALUES = {

@@ -9,7 +9,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from bench import registry
+from bench.run import registry
 from oracle import BudgetExceeded, OracleError
 from oracle.rendering.live import LiveMitsubaOracle, primary_ids, trace_pixels
 

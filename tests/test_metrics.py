@@ -8,7 +8,7 @@ properties instead of a published number.
 import numpy as np
 import pytest
 
-from bench import metrics
+from bench.measure import metrics
 
 
 def const(value, shape=(6, 8)):

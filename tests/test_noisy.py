@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bench import registry
+from bench.run import registry
 from oracle import BudgetExceeded, InvalidReference, OracleError
 from oracle.noisy import (
     NoisyStack,

@@ -9,9 +9,11 @@ import pytest
 from _fake_run import make_fake_run
 from PIL import Image
 
-from bench import plots, results
+from bench.show import plots
+
+from bench.store import results
 from bench.cli import main
-from bench.metrics import METRIC_COLUMNS
+from bench.measure.metrics import METRIC_COLUMNS
 
 
 @pytest.fixture(scope="module")

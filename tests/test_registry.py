@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from bench import registry
+from bench.run import registry
 from oracle import PixelOracle, SamplerError
 
 

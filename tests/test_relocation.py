@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench import registry
+from bench.run import registry
 from oracle.core import OracleError, PixelOracle
 from oracle.noisy import NoisyStack, NoisyStackOracle, ci_passes
 from oracle.protocol import SamplerError

@@ -27,10 +27,12 @@ import pytest
 from _fake_run import make_fake_run
 from PIL import Image
 
-from bench import plots, results
+from bench.show import plots
+
+from bench.store import results
 from bench.cli import main
-from bench.metrics import METRIC_COLUMNS
-from bench.report import metric_table, png_data_url, write_report
+from bench.measure.metrics import METRIC_COLUMNS
+from bench.show.report import metric_table, png_data_url, write_report
 
 # Debian's chromium, which .ci/setup installs; another binary can be named in DCM_BENCH_CHROMIUM.
 CHROMIUM = Path(os.environ.get("DCM_BENCH_CHROMIUM", "/usr/bin/chromium"))
@@ -67,7 +69,7 @@ def test_png_data_url_round_trips():
 def test_error_map_png_is_magma_clipped_at_vmax():
     from matplotlib import colormaps
 
-    from bench.report import _error_png
+    from bench.show.report import _error_png
 
     url = _error_png(np.array([[0.0, 0.25, 0.5, 3.0]], np.float32), 0.5)
     with Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1]))) as im:

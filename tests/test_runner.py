@@ -20,8 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import metrics, registry, results, runner
-from bench.layout import RunLayout
+from bench.measure import metrics
+
+from bench.run import registry, runner
+
+from bench.store import results
+from bench.store.layout import RunLayout
 from oracle.core import InvalidReference, Reference
 from oracle.errors import ConfigError
 

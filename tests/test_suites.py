@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 from test_runner import tiny_reference, write_exr
 
-from bench import cli, config
-from bench.leaderboard import leaderboard, read_floors
-from bench.results import ok_rows, read_results
-from bench.suites import resolve_scenes
+from bench import cli
+
+from bench.run import config
+from bench.score.leaderboard import leaderboard, read_floors
+from bench.store.results import ok_rows, read_results
+from bench.run.suites import resolve_scenes
 
 
 @pytest.fixture

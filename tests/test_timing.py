@@ -7,7 +7,9 @@ import json
 
 import pytest
 
-from bench import registry, timing
+from bench.cost import timing
+
+from bench.run import registry
 from bench.cli import main
 from oracle.core import PixelOracle
 

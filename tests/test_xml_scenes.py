@@ -465,7 +465,7 @@ def test_a_tiled_render_takes_defines_and_the_sensor(tmp_path):
 
 def test_run_takes_size_define_and_sensor_for_its_xml_scenes(tmp_path, capsys):
     from bench.cli import main
-    from bench.results import read_results
+    from bench.store.results import read_results
 
     path = tmp_path / "d.xml"
     path.write_text("<scene version='3.0.0'><default name='r' value='1.0'/>"

@@ -26,7 +26,7 @@ def invoked_command():
 
 
 def build_parser():
-    from .. import __version__
+    from bench import __version__
 
     parser = argparse.ArgumentParser(
         prog="dcm-bench",

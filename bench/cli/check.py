@@ -30,7 +30,7 @@ def register(subparsers):
 def check_command(args):
     from pathlib import Path
 
-    from ..check import (
+    from bench.score.check import (
         check_run,
         format_results,
         packaged_thresholds,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config import positive_int
-from . import invoked_command
+from bench.run.config import positive_int
+from bench.cli import invoked_command
 
 
 def register(subparsers):
@@ -40,14 +40,14 @@ def register(subparsers):
 def equal_cost_command(args):
     from oracle.rendering.scenes import resolve_quality
 
-    from ..equal_cost import (
+    from bench.cost.equal_cost import (
         check_budgets,
         check_relocation_specs,
         default_samplers,
         parse_budgets,
         run_scene,
     )
-    from ..runner import rerenderable_scene
+    from bench.run.runner import rerenderable_scene
 
     resolve_quality(args.quality)
     K = positive_int(args.passes, "--passes")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from oracle.io.exr import read_and_inspect
 
-from ..inspection import describe, preview_prefix, write_previews
+from bench.show.inspection import describe, preview_prefix, write_previews
 
 HELP = "describe a reference EXR (channels, size, value range, NaN/Inf) and write PNG previews"
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..config import parse_checkpoints
+from bench.run.config import parse_checkpoints
 
 
 def register(subparsers):
@@ -28,7 +28,7 @@ def register(subparsers):
 
 
 def leaderboard_command(args):
-    from ..leaderboard import run_leaderboard
+    from bench.score.leaderboard import run_leaderboard
 
     checkpoints = None
     if args.checkpoint:

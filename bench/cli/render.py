@@ -41,7 +41,7 @@ def register(subparsers):
 def run_render(args):
     from oracle.rendering.render import get_reference
 
-    from ..inspection import agreement_lines
+    from bench.show.inspection import agreement_lines
 
     if args.spp is not None and (args.spp < 2 or args.spp % 2):
         raise ConfigError(f"--spp must be an even integer >= 2 (the reference is two halves), got {args.spp}")
@@ -54,7 +54,7 @@ def run_render(args):
             raise ConfigError(f"-o/--output: directory {out.parent} does not exist")
     from oracle.rendering.xml_scene import parse_defines, parse_size
 
-    from ..cluster import connect, scheduler_from_env
+    from bench.run.cluster import connect, scheduler_from_env
 
     is_xml = str(args.scene).lower().endswith(".xml")
     if not is_xml and (args.define or args.sensor is not None or args.size == "film"):

@@ -20,7 +20,7 @@ def register(subparsers):
 
 
 def _report(args):
-    from ..report import write_report
+    from bench.show.report import write_report
 
     print(write_report(args.run_dir, output=args.output, seed=args.seed, metrics=args.metrics,
                        checkpoints=args.checkpoints))

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from oracle.errors import ConfigError
 
-from ..config import positive_int
-from . import invoked_command
+from bench.run.config import positive_int
+from bench.cli import invoked_command
 
 DEFAULT_OUTPUT = Path("runs") / "latest"
 
@@ -55,7 +55,7 @@ def register(subparsers):
 
 def build_matrix(args):
     """The matrix of ``args.config``/``args.matrix`` with the command-line flags applied."""
-    from ..config import get_matrix, parse_checkpoints
+    from bench.run.config import get_matrix, parse_checkpoints
 
     matrix = get_matrix(args.matrix, path=args.config)
     return matrix.replace(
@@ -69,9 +69,9 @@ def build_matrix(args):
 
 
 def run_command(args):
-    from ..cluster import ENV_ADDRESS, scheduler_from_env
-    from ..runner import parse_specs, run_matrix, with_xml_options
-    from ..suites import matrix_sources
+    from bench.run.cluster import ENV_ADDRESS, scheduler_from_env
+    from bench.run.runner import parse_specs, run_matrix, with_xml_options
+    from bench.run.suites import matrix_sources
 
     matrix = build_matrix(args)
     flag = "--scheduler" if args.scheduler else "--scheduler-file" if args.scheduler_file else ENV_ADDRESS
@@ -100,7 +100,7 @@ def run_command(args):
               "and --resume will run them again", file=sys.stderr)
         code = 1
     if not args.no_report:
-        from ..report import plots_and_report
+        from bench.show.report import plots_and_report
 
         ok, messages = plots_and_report(summary.run_dir)
         for message in messages:

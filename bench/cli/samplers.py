@@ -10,7 +10,7 @@ def register(subparsers):
 
 
 def samplers_command(args):
-    from ..registry import describe_registry
+    from bench.run.registry import describe_registry
 
     for line in describe_registry():
         print(line)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config import nonnegative_int, positive_int
-from . import invoked_command
+from bench.run.config import nonnegative_int, positive_int
+from bench.cli import invoked_command
 
 DEFAULT_TIMING_OUTPUT = Path("runs") / "timing"
 
@@ -42,10 +42,10 @@ def register(subparsers):
 def timing_command(args):
     from oracle.rendering.scenes import resolve_quality
 
-    from .. import registry
-    from ..runner import rerenderable_scene
-    from ..timing import format_summary, time_scene, write_timing
-    from ..timing_peers import check_peer
+    from bench.run import registry
+    from bench.run.runner import rerenderable_scene
+    from bench.cost.timing import format_summary, time_scene, write_timing
+    from bench.cost.timing_peers import check_peer
 
     resolve_quality(args.quality)
     spp = None if args.spp is None else positive_int(args.spp, "--spp")

@@ -1,0 +1,664 @@
+"""Equal-cost comparison on a noisy stack: the renderer's all-pixel images against samplers with confidence relocation.
+
+Guo 1998, Sections 5 and 6.2 (Fig. 12): a few pixels evaluated with many
+samples can beat every pixel evaluated with few. Here every contestant
+spends samples of one :class:`~oracle.noisy.NoisyStack` (K passes of n spp):
+
+- ``allpixel[c=k]`` is the renderer's image at ``k * n`` spp, the mean of the
+  first k passes at every pixel (cost ``k * n * H * W`` samples), for every
+  whole-pass budget k;
+- a sampler spec such as ``dcm[confidence=8]`` or ``stratified[confidence=auto]``
+  runs on a :class:`~oracle.noisy.NoisyStackOracle` and is stopped when its
+  spent samples reach each budget;
+- ``adaptive-spp`` (:mod:`baselines.adaptive_spp`) is the production peer:
+  every pixel, passes added where its half-buffer error is high (Cycles,
+  Mitsuba PR #1731). It is not relocation, so :func:`summarize` reports it
+  apart from the relocation contestants.
+
+Budgets are given in *passes*: budget ``b`` is ``b * n * H * W`` samples, the
+cost of ``allpixel[c=b]``. All images are scored with :mod:`bench.measure.metrics` on
+the filtered output image against the stack's converged reference, and the
+rows follow :data:`bench.store.results.COLUMNS` with these meanings:
+
+- ``checkpoint_pct``: the budget as a percentage of the stack's whole cost
+  (K passes at every pixel), so one budget has one checkpoint across
+  contestants and ``allpixel[c=k]`` sits at ``100 k / K``;
+- ``n_samples``: samples actually spent (the equal-cost abscissa);
+- ``oracle_s``: modelled render time of those samples, at the full-frame
+  throughput measured when the stack was rendered (``allpixel[c=k]`` gets the
+  measured time of its k passes). This is optimistic for pixel subsets, which
+  trace at about half that throughput (``dcm-bench timing`` measures it);
+- ``sampler_s``, ``reconstruct_s``: the sampler's own measured times;
+- ``wall_s``: ``sampler_s + reconstruct_s + oracle_s``, the modelled wall time
+  of producing the image.
+
+Stacks of built-in scenes are rendered once and cached beside the reference
+cache (``oracle.io.cache.cache_dir() / "stacks"``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from oracle.errors import ConfigError
+from oracle.io.files import (
+    atomic_save_npz,
+    atomic_write_text,
+    file_lock,
+    json_default,
+    now_iso,
+    versions,
+)
+from oracle.noisy import NoisyStack, NoisyStackOracle, read_stack, write_stack
+from oracle.rendering.stack import render_stack
+
+from bench.run import registry
+from bench.store.layout import RunLayout
+from bench.measure.metrics import HIGHER_IS_BETTER, compute_metrics, rel_l1, rel_l2
+from bench.store.results import COLUMNS, append_rows, ok_rows, read_results, update_json
+from bench.run.runner import output_image
+
+__all__ = [
+    "ALLPIXEL",
+    "default_samplers",
+    "default_budgets",
+    "allpixel_levels",
+    "stack_key",
+    "get_stack",
+    "check_relocation_specs",
+    "check_budgets",
+    "run_equal_cost",
+    "equal_cost_figures",
+    "summarize",
+]
+
+ALLPIXEL = "allpixel"
+# Renderer-side peers: every pixel rendered, not relocation (summarize() keeps them apart).
+PEERS = ("adaptive-spp",)
+_DEFAULT_SCALE = 3
+
+
+def default_samplers(passes):
+    """The contestants: DCM and stratified at full confidence K and with the stopping rule, and adaptive-spp."""
+    K = int(passes)
+    out = [f"dcm[confidence={K}]", f"stratified[confidence={K}]"]
+    if K >= 2:
+        out += ["dcm[confidence=auto]", "stratified[confidence=auto]", "adaptive-spp"]
+    return out
+
+
+def default_budgets(passes):
+    """Budgets in passes: 1/4, 1/2 and the powers of two up to K, plus K itself."""
+    K = int(passes)
+    return sorted({0.25, 0.5, *allpixel_levels(K)})
+
+
+def allpixel_levels(passes):
+    """Confidences of the all-pixel images: powers of two up to K, plus K."""
+    K = int(passes)
+    out, c = [], 1
+    while c <= K:
+        out.append(c)
+        c *= 2
+    if out[-1] != K:
+        out.append(K)
+    return out
+
+
+# -- the stack cache ---------------------------------------------------------------------------------------------
+def stack_key(scene, *, quality="default", passes=8, spp_per_pass=4, reference_spp=None, seed=0):
+    """Cache key of a built-in scene's noisy stack: the reference's key plus the passes' settings."""
+    from oracle.rendering.render import reference_key
+
+    key = reference_key(scene, quality=quality, spp=reference_spp, seed=seed)
+    key.update(kind="noisy stack", passes=int(passes), spp_per_pass=int(spp_per_pass))
+    return key
+
+
+def get_stack(scene, *, quality="default", passes=8, spp_per_pass=4, reference_spp=None, seed=0, cache_dir=None,
+              progress=True):
+    """The noisy stack of a scene from the cache, rendering it only if absent.
+
+    Parameters
+    ----------
+    scene : str or Path
+        Built-in scene name or Mitsuba XML file.
+    quality : {'ci', 'default', 'paper'}
+    passes : int
+        K, independent passes.
+    spp_per_pass : int
+        n, samples per pixel of each pass.
+    reference_spp : int, optional
+        Samples per pixel of the converged reference; default the quality
+        preset's, so the reference cache is reused.
+    seed : int
+    cache_dir : str or Path, optional
+        Default ``oracle.io.cache.cache_dir() / "stacks"``.
+    progress : bool
+
+    Returns
+    -------
+    stack : NoisyStack
+    path : Path
+        The cached stack file.
+    """
+    from oracle.io.cache import cache_dir as default_dir
+    from oracle.io.cache import cache_paths
+    from oracle.rendering.scenes import resolve_quality
+
+    for name, v in (("passes", passes), ("spp_per_pass", spp_per_pass)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ConfigError(f"{name} must be a positive integer, got {v!r}")
+    if reference_spp is None:
+        reference_spp = resolve_quality(quality)["spp"]
+    key = stack_key(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
+                    reference_spp=reference_spp, seed=seed)
+    root = Path(cache_dir) if cache_dir is not None else default_dir() / "stacks"
+    exr_path, json_path = cache_paths(key, cache_dir=root)
+    if exr_path.is_file():
+        return read_stack(exr_path), exr_path
+    root.mkdir(parents=True, exist_ok=True)
+    with file_lock(exr_path.with_name(exr_path.name + ".lock")):
+        if exr_path.is_file():  # another process rendered it while we waited
+            return read_stack(exr_path), exr_path
+        stack = render_stack(scene, quality=quality, passes=int(passes), spp_per_pass=int(spp_per_pass),
+                             reference_spp=int(reference_spp), seed=seed, progress=progress)
+        stack.meta.setdefault("quality", quality)
+        atomic_write_text(json_path, json.dumps(key, indent=2, sort_keys=True, default=str) + "\n")
+        write_stack(exr_path, stack)
+    return read_stack(exr_path), exr_path
+
+
+# -- validation ---------------------------------------------------------------------------------------------------
+def _confidence_of(spec):
+    return dict(spec.params).get("confidence", 1)
+
+
+def check_relocation_specs(samplers, passes):
+    """Parse sampler specs and check their confidence against the stack's K.
+
+    Parameters
+    ----------
+    samplers : sequence of str
+    passes : int
+        K of the stack.
+
+    Returns
+    -------
+    specs : list of registry.Spec
+        Deduplicated, in the given order.
+
+    Raises
+    ------
+    ValueError
+        An unknown sampler or parameter, an ``allpixel`` spec (it is always
+        included), or a confidence that is not ``auto`` or an integer in
+        ``1..K``.
+    """
+    K = int(passes)
+    out = {}
+    for text in samplers:
+        if str(text).strip().split("[")[0].strip() == ALLPIXEL:
+            raise ConfigError(f"sampler {text!r}: the all-pixel images are always included; do not list them")
+        spec = registry.parse_spec(text)
+        c = _confidence_of(spec)
+        if c == "auto":
+            if K < 2:
+                raise ConfigError(f"sampler {spec.text!r}: confidence=auto needs a stack of at least 2 passes, "
+                                 f"this one has K={K}")
+        elif isinstance(c, bool) or not isinstance(c, (int, np.integer)):
+            raise ConfigError(f"sampler {spec.text!r}: confidence must be an integer or 'auto', got {c!r}")
+        elif not 1 <= c <= K:
+            raise ConfigError(f"sampler {spec.text!r}: confidence={c} is beyond the stack's K={K} passes "
+                             "(use --passes to render more, or a lower confidence)")
+        out.setdefault(spec.text, spec)
+    if not out:
+        raise ConfigError("samplers: expected at least one sampler spec")
+    return list(out.values())
+
+
+def check_budgets(budgets, K):
+    """Budgets in passes, sorted and deduplicated; each must lie in ``(0, K]``."""
+    K = int(K)
+    try:
+        vals = sorted({float(b) for b in budgets})
+    except (TypeError, ValueError):
+        raise ConfigError(f"budgets: expected numbers of passes, got {budgets!r}") from None
+    if not vals:
+        raise ConfigError("budgets: expected at least one budget")
+    bad = [b for b in vals if not (math.isfinite(b) and 0 < b <= K)]
+    if bad:
+        raise ConfigError(f"budgets: each must be in (0, K={K}] passes, got {', '.join(f'{b:g}' for b in bad)}")
+    return vals
+
+
+# -- one contestant -----------------------------------------------------------------------------------------------
+def _base_row(scene, quality, shape):
+    row = {c: "" for c in COLUMNS}
+    row.update(scene=scene, quality=quality, work_height=int(shape[0]), work_width=int(shape[1]))
+    return row
+
+
+def _score(row, ref_work, ref_out, work, scale):
+    out = output_image(work, scale=scale)
+    row.update(compute_metrics(ref_out, out))
+    row.update(rel_l1_work=rel_l1(ref_work, work), rel_l2_work=rel_l2(ref_work, work))
+    return out
+
+
+def _allpixel_rows(stack, ctx):
+    K, n = stack.n_passes, stack.spp_per_pass
+    H, W = stack.shape
+    times = ctx["pass_times"]
+    rows = []
+    for c in ctx["allpixel"]:
+        t0 = time.perf_counter()
+        work = stack.mean_of(c)
+        recon_s = time.perf_counter() - t0
+        spec = f"{ALLPIXEL}[c={c}]"
+        row = _base_row(ctx["scene"], ctx["quality"], (H, W))
+        row.update(sampler=spec, params=json.dumps({"c": c}), seed=0)
+        out = _score(row, stack.reference, ctx["ref_out"], work, ctx["scale"])
+        render_s = float(sum(times[:c])) if times is not None else math.nan
+        pct = 100.0 * c / K
+        row.update(checkpoint_pct=pct, evaluated_pct=100.0, n_evaluated=H * W, n_requests=H * W,
+                   n_samples=c * n * H * W, sampler_s=0.0, reconstruct_s=recon_s, oracle_s=render_s,
+                   wall_s=recon_s + (render_s if math.isfinite(render_s) else 0.0), stage="all pixels",
+                   notes=f"mean of passes 0..{c - 1} at every pixel ({c * n} spp); oracle_s: their measured "
+                         "render time",
+                   status="ok")
+        if ctx["layout"] is not None:
+            atomic_save_npz(ctx["layout"].checkpoint_npz(ctx["scene"], spec, 0, pct), out=out,
+                             mask=np.packbits(np.ones(H * W, bool)), work_shape=np.array([H, W]))
+        rows.append(row)
+    return rows
+
+
+def _sampler_rows(stack, spec, seed, ctx):
+    K, n = stack.n_passes, stack.spp_per_pass
+    H, W = stack.shape
+    c = _confidence_of(spec)
+    # The most a new pixel can cost; stepping by budget // bound never overshoots a budget.
+    bound = n * (K if c == "auto" else int(c))
+    s_per_sample = ctx["s_per_sample"]
+    base = _base_row(ctx["scene"], ctx["quality"], (H, W))
+    base.update(sampler=spec.text, params=json.dumps(dict(spec.params), sort_keys=True, default=str), seed=int(seed))
+    rows = []
+    sampler = None
+    t_start = time.perf_counter()
+    sampler_s = 0.0
+    try:
+        oracle = NoisyStackOracle(stack)
+        sampler = registry.make_sampler(spec)
+        sampler.bind(oracle, seed=int(seed))
+        sampler_s = time.perf_counter() - t_start - oracle.time_s
+        for b in ctx["budgets"]:
+            target = int(round(b * n * H * W))
+            # Samplers that spend passes on pixels they already have (adaptive-spp) read it as their limit.
+            oracle.sample_budget = target
+            o0, t0 = oracle.time_s, time.perf_counter()
+            idle = 0
+            while not sampler.finished:
+                k = (target - oracle.n_samples) // bound
+                if k <= 0:
+                    break
+                spent_before = oracle.n_samples
+                if sampler.step(k) == 0 and oracle.n_samples == spent_before:
+                    idle += 1
+                    if idle >= 8:
+                        break
+                else:
+                    idle = 0
+            sampler_s += time.perf_counter() - t0 - (oracle.time_s - o0)
+            t0 = time.perf_counter()
+            work = sampler.reconstruct()
+            recon_s = time.perf_counter() - t0
+            if work.shape != (H, W, 3) or not np.isfinite(work).all():
+                raise ConfigError(f"{spec.text}: reconstruct() returned shape {work.shape} or non-finite values")
+            row = dict(base)
+            out = _score(row, stack.reference, ctx["ref_out"], work, ctx["scale"])
+            if math.isfinite(s_per_sample):
+                oracle_s = oracle.n_samples * s_per_sample
+                how = "oracle_s: modelled at the stack's full-frame render throughput"
+            else:
+                oracle_s = oracle.time_s
+                how = "oracle_s: stack look-ups (the stack has no render times)"
+            pct = 100.0 * b / K
+            notes = list(map(str, sampler.notes)) + [how]
+            if oracle.n_samples < target - bound:
+                notes.append(f"finished at {oracle.n_samples} samples, below the budget of {target}")
+            row.update(checkpoint_pct=pct, evaluated_pct=100.0 * oracle.n_evaluated / (H * W),
+                       n_evaluated=oracle.n_evaluated, n_requests=oracle.n_requests, n_samples=oracle.n_samples,
+                       sampler_s=sampler_s, reconstruct_s=recon_s, oracle_s=oracle_s,
+                       wall_s=sampler_s + recon_s + oracle_s, stage=str(getattr(sampler, "stage", "") or ""),
+                       notes="; ".join(notes), status="ok")
+            if ctx["layout"] is not None:
+                atomic_save_npz(ctx["layout"].checkpoint_npz(ctx["scene"], spec.text, seed, pct), out=out,
+                                 mask=np.packbits(oracle.mask.ravel()), work_shape=np.array([H, W]))
+            rows.append(row)
+            if sampler.finished:
+                break  # every pixel is paid for at its confidence: larger budgets cannot be spent
+        if ctx["layout"] is not None:
+            marks = {str(k): int(v) for k, v in dict(sampler.stage_marks).items()}
+            atomic_write_text(ctx["layout"].stages_json(ctx["scene"], spec.text, seed), json.dumps(marks, indent=1))
+    except Exception as exc:  # one failing contestant must not lose the others: it becomes error rows
+        message = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+        done = {r["checkpoint_pct"] for r in rows}
+        for b in ctx["budgets"]:
+            pct = 100.0 * b / K
+            if pct in done:
+                continue
+            row = dict(base)
+            row.update(checkpoint_pct=pct, status="error", error=message, wall_s=time.perf_counter() - t_start)
+            if sampler is not None:
+                row["notes"] = "; ".join(map(str, sampler.notes))
+            rows.append(row)
+    return rows
+
+
+# -- the comparison -----------------------------------------------------------------------------------------------
+def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=(0,), quality="", scale=None,
+                   stack_path=None, floor=None, command=None, progress=False):
+    """Run the equal-cost comparison on one stack and write a run directory.
+
+    Parameters
+    ----------
+    stack : NoisyStack
+    out_dir : str or Path
+        Run directory (:mod:`bench.store.layout`); ``results.csv`` rows of the same
+        (scene, sampler, seed) are replaced.
+    scene : str
+        Scene label of the rows.
+    samplers : sequence of str, optional
+        Relocation contestants; default :func:`default_samplers`.
+    budgets : sequence of float, optional
+        Budgets in passes, each in ``(0, K]``; default :func:`default_budgets`.
+    seeds : sequence of int, optional
+        Sampler seeds (the all-pixel images are deterministic: seed 0 only).
+    quality : str, optional
+        Written in the ``quality`` column.
+    scale : int, optional
+        Filter-down factor of the output image; default the stack's
+        ``meta["scale"]`` (3), or 1 for images smaller than it.
+    stack_path : str or Path, optional
+        Recorded in references.json and the manifest.
+    floor : dict, optional
+        Noise-floor metrics of the converged reference (references.json).
+    command : str, optional
+        Command line for the manifest (default ``sys.argv``).
+    progress : bool, optional
+        One line per contestant on stderr.
+
+    Returns
+    -------
+    rows : list of dict
+        Every row written, keyed by :data:`bench.store.results.COLUMNS`.
+    """
+    if not isinstance(stack, NoisyStack):
+        raise TypeError(f"stack must be a NoisyStack, got {type(stack).__name__}")
+    K = stack.n_passes
+    specs = check_relocation_specs(default_samplers(K) if samplers is None else list(samplers), K)
+    budgets = check_budgets(default_budgets(K) if budgets is None else budgets, K)
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ConfigError("seeds: expected at least one seed")
+    H, W = stack.shape
+    if scale is None:
+        try:
+            scale = int(stack.meta.get("scale", _DEFAULT_SCALE))
+        except (TypeError, ValueError):
+            scale = _DEFAULT_SCALE
+        scale = scale if H >= scale and W >= scale else 1
+    layout = RunLayout(out_dir)
+    layout.root.mkdir(parents=True, exist_ok=True)
+    times = stack.meta.get("pass_time_s")
+    if isinstance(times, (list, tuple)) and len(times) == K and all(isinstance(t, (int, float)) for t in times):
+        times = [float(t) for t in times]
+        s_per_sample = sum(times) / (K * stack.spp_per_pass * H * W)
+    else:
+        times, s_per_sample = None, math.nan
+    ref_out = output_image(stack.reference, scale=scale)
+    layout.scene_dir(scene).mkdir(parents=True, exist_ok=True)
+    atomic_save_npz(layout.reference_npz(scene), out=ref_out, work_shape=np.array([H, W]))
+    ctx = {"scene": scene, "quality": quality, "scale": int(scale), "ref_out": ref_out, "layout": layout,
+           "budgets": budgets, "allpixel": [int(b) for b in budgets if b == int(b)], "pass_times": times, "s_per_sample": s_per_sample}
+
+    ref = stack.as_reference()
+    entry = {
+        "path": None if stack_path is None else str(stack_path),
+        "kind": "noisy stack",
+        "quality": quality,
+        "sha256": ref.digest(),
+        "work_shape": [H, W],
+        "output_shape": list(ref_out.shape[:2]),
+        "scale": int(scale),
+        "meta": stack.meta,
+        "floor": floor,
+        "stack": {"passes": K, "spp_per_pass": stack.spp_per_pass, "render_s_per_sample": s_per_sample},
+    }
+    update_json(layout.references, lambda refs: {**refs, scene: entry})
+    stamps = versions(("mitsuba", "drjit"))
+    manifest = {
+        "toolkit": stamps["toolkit"],
+        "versions": stamps,
+        "command": command if command is not None else shlex.join(sys.argv),
+        "kind": "equal-cost",
+        "scenes": [scene],
+        "samplers": [f"{ALLPIXEL}[c={c}]" for c in ctx["allpixel"]] + [s.text for s in specs],
+        "checkpoints": [100.0 * b / K for b in budgets],
+        "budgets_passes": budgets,
+        "seeds": seeds,
+        "quality": quality,
+        "stack": {"path": None if stack_path is None else str(stack_path), "passes": K,
+                  "spp_per_pass": stack.spp_per_pass},
+        "references": {scene: entry["sha256"]},
+        "start_time": now_iso(),
+        "end_time": None,
+        "status": "running",
+    }
+    atomic_write_text(layout.manifest, json.dumps(manifest, indent=1, default=json_default))
+
+    written = []
+    status = "interrupted"
+    try:
+        rows = _allpixel_rows(stack, ctx)
+        append_rows(layout.root, rows)
+        written += rows
+        for spec in specs:
+            for seed in seeds:
+                if progress:
+                    print(f"equal-cost: {scene} {spec.text} seed {seed}", file=sys.stderr)
+                rows = _sampler_rows(stack, spec, seed, ctx)
+                append_rows(layout.root, rows)
+                written += rows
+                errors = [r["error"] for r in rows if r["status"] != "ok"]
+                if errors:
+                    print(f"dcm-bench: run failed: {scene} {spec.text} seed {seed}: {errors[0]}", file=sys.stderr)
+        status = "complete"
+    finally:
+        manifest.update(end_time=now_iso(), status=status)
+        atomic_write_text(layout.manifest, json.dumps(manifest, indent=1, default=json_default))
+    return written
+
+
+def equal_cost_figures(run_dir, *, metrics=("rel_l1", "relmse", "flip"), out_dir=None, formats=("png", "svg")):
+    """The equal-cost plots: error against samples, log-log, the all-pixel images joined as one curve.
+
+    ``allpixel[c=1]``, ``allpixel[c=2]``, ... become one curve labelled
+    ``allpixel (c passes)``; stage marks are left out so the curves stay readable.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        A run directory written by :func:`run_equal_cost`.
+    metrics : sequence of str
+    out_dir : str or Path, optional
+        Default ``RUN_DIR/plots``.
+    formats : sequence of str
+
+    Returns
+    -------
+    paths : list of Path
+        ``SCENE__equal_cost__METRIC.FORMAT``.
+    """
+    from matplotlib.ticker import NullFormatter
+
+    from bench.show import plots
+    from bench.store.layout import slug
+
+    rows = ok_rows(read_results(run_dir))
+    if not rows:
+        raise ConfigError(f"run_dir: {str(run_dir)!r} has no successful rows to plot")
+    metrics = plots.check_metrics(metrics, rows)
+    refs = plots.read_references(run_dir)
+    out_dir = Path(out_dir) if out_dir is not None else RunLayout(run_dir).plots
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for scene in plots.scene_names(rows):
+        for metric in metrics:
+            curves = plots.curve_data(rows, metric=metric, scene=scene, x="n_samples")
+            joined = {}
+            parts = [v for k, v in curves.items() if k.startswith(ALLPIXEL + "[")]
+            if parts:
+                order = np.argsort(np.concatenate([p["x"] for p in parts]))
+                joined[f"{ALLPIXEL} (c passes)"] = {k: np.concatenate([p[k] for p in parts])[order]
+                                                     for k in parts[0]}
+            joined.update({k: v for k, v in curves.items() if not k.startswith(ALLPIXEL + "[")})
+            colors = plots.sampler_colors([k for k in joined if not k.startswith(ALLPIXEL)])
+            colors[f"{ALLPIXEL} (c passes)"] = "k"  # the renderer's own images: the line to beat
+            fig = plots.metric_figure(joined, metric=metric, scene=f"{scene} at equal cost", x="n_samples",
+                                      log=metric not in HIGHER_IS_BETTER,
+                                      floor=plots.noise_floor_of(refs, scene, metric), colors=colors)
+            ax = fig.axes[0]
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            for fmt in formats:
+                path = out_dir / f"{slug(scene)}__equal_cost__{metric}.{fmt}"
+                fig.savefig(path, format=fmt)
+                paths.append(path)
+    return paths
+
+
+def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
+    """Does relocation win at equal cost? One line per all-pixel budget.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run_equal_cost` (or read back from results.csv).
+    metric : str
+        Lower-is-better metric column.
+
+    Returns
+    -------
+    tie_rtol : float
+        Relative difference below which the two count as a tie (at budget K a
+        fixed-confidence sampler evaluates every pixel: the same image).
+
+    Returns
+    -------
+    lines : list of dict
+        Per ``allpixel[c=k]``: ``budget_pct``, ``n_samples``, ``allpixel``
+        (its error), ``best`` (the best relocation contestant at that budget,
+        mean over seeds), ``best_value``, ``verdict`` (``"relocation"``,
+        ``"all-pixel"`` or ``"tie"``) and ``wins`` (verdict is relocation).
+        ``peer`` and ``peer_value``: the best of :data:`PEERS` (adaptive-spp)
+        at that budget, or None and NaN; it is not a relocation contestant.
+    """
+    ok = ok_rows(rows)
+    out = []
+    for r in ok:
+        if not str(r["sampler"]).startswith(ALLPIXEL + "["):
+            continue
+        pct = float(r["checkpoint_pct"])
+        means = {}
+        for q in ok:
+            if str(q["sampler"]).startswith(ALLPIXEL + "[") or abs(float(q["checkpoint_pct"]) - pct) > 1e-9:
+                continue
+            means.setdefault(q["sampler"], []).append(float(q[metric]))
+        best, best_v = None, math.nan
+        peer, peer_v = None, math.nan
+        for name, vals in means.items():
+            if str(name).split("[")[0] in PEERS:
+                v = float(np.mean(vals))
+                if peer is None or v < peer_v:
+                    peer, peer_v = name, v
+                continue
+            v = float(np.mean(vals))
+            if best is None or v < best_v:
+                best, best_v = name, v
+        ref_v = float(r[metric])
+        if best is None or not math.isfinite(best_v):
+            verdict = "all-pixel"
+        elif abs(best_v - ref_v) <= tie_rtol * abs(ref_v):
+            verdict = "tie"
+        else:
+            verdict = "relocation" if best_v < ref_v else "all-pixel"
+        out.append({"budget_pct": pct, "n_samples": int(float(r["n_samples"])), "allpixel_spec": r["sampler"],
+                    "allpixel": ref_v, "best": best, "best_value": best_v, "verdict": verdict,
+                    "wins": verdict == "relocation", "peer": peer, "peer_value": peer_v})
+    return sorted(out, key=lambda d: d["budget_pct"])
+
+
+def parse_budgets(text):
+    """``"0.5,1,2"`` -> ``[0.5, 1.0, 2.0]`` (budgets in passes over every pixel)."""
+    try:
+        return [float(b) for b in str(text).split(",") if b.strip()]
+    except ValueError:
+        raise ConfigError(f"--budgets: expected comma-separated numbers of passes, got {text!r}") from None
+
+
+def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4, reference_spp=None, samplers=None,
+              budgets=None, seeds=(0,), report=False, command=None):
+    """Render or load the scene's stack, run the comparison into ``out``, draw its figures.
+
+    Returns
+    -------
+    summary : list of str
+        One verdict line per metric and budget.
+    paths : list of Path
+        The figures (and the report when ``report``).
+    """
+    from oracle.rendering.render import get_reference
+    from oracle.rendering.scenes import resolve_quality
+
+    from bench.run.runner import reference_floor
+
+    stack, path = get_stack(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
+                            reference_spp=reference_spp)
+    floor = None
+    scale = int(resolve_quality(quality)["scale"])
+    try:
+        ref, _ = get_reference(scene, quality=quality, spp=stack.meta.get("reference_spp"), progress=False)
+        if ref.radiance.shape == stack.reference.shape:
+            floor = reference_floor(ref, scale=scale)
+    except (OSError, ValueError):
+        floor = None
+    rows = run_equal_cost(stack, out, scene=label, samplers=samplers, budgets=budgets, seeds=seeds,
+                          quality=quality, scale=scale, stack_path=path, floor=floor, command=command, progress=True)
+    words = {"relocation": "relocation wins", "all-pixel": "all-pixel wins", "tie": "tie"}
+    summary = []
+    for metric in ("rel_l1", "relmse", "flip"):
+        for line in summarize(rows, metric=metric):
+            reloc = (f"best relocation {line['best']} {line['best_value']:.4f}: {words[line['verdict']]}"
+                     if line["best"] else "no relocation contestant")
+            summary.append(f"{metric} at {line['n_samples']} samples: {line['allpixel_spec']} {line['allpixel']:.4f}, "
+                           f"{reloc}" + (f"; {line['peer']} {line['peer_value']:.4f}" if line["peer"] else ""))
+    from bench.show import plots
+    from bench.cost.equal_cost_table import write_tables
+
+    write_tables(out)
+    paths = [Path(out) / "equal_cost_tables.md"] + equal_cost_figures(out) + plots.plot_run(out, x="n_samples", log=True,
+                                                     metrics=["rel_l1", "rel_l2", "relmse", "flip"])
+    if report:
+        from bench.show.report import write_report
+
+        paths.append(write_report(out))
+    return summary, paths

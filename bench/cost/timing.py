@@ -1,0 +1,392 @@
+"""Wall-clock timing as Guo 1998 reports it (Table 1): a full Mitsuba render against DCM up to the end of its 4x4 blocks.
+
+In one process and for each scene:
+
+1. the full render: ``mi.render`` of the whole work image at the reference
+   spp with the scene's box-filtered sensor and the integrator the reference
+   renderer uses (``volpath`` for the window-lit built-in scenes; the live
+   oracle gets the same one), in passes of powers of four
+   of at most ``chunk_spp`` spp (64, as the reference renderer);
+2. DCM on a :class:`~oracle.rendering.live.LiveMitsubaOracle` at the same spp,
+   rendering only the pixels it asks for, stopped exactly when it records the
+   stage mark (default ``end_4x4_blocks``): the mark is observed as DCM sets
+   it, so no pixel after it is traced;
+3. DCM's reconstruction at that point, filtered down like every benchmark
+   image, and its relative L1 error against the filtered full render. For
+   scale, ``render_noise_rel_l1`` is the full render's own relative L1
+   against the cached reference of the same settings (another render at the
+   same spp, other seeds), when the cache holds one.
+
+4. the peers a renderer's user would pick instead, timed until their error
+   is within DCM's (:mod:`bench.cost.timing_peers`): uniform spp (full frames,
+   accumulated) and ``adaptive-spp`` on a live oracle of its own.
+
+``dcm_s`` is the wall time from binding the sampler to the mark (sampler and
+oracle together; ``oracle_s`` is the oracle's share) plus the reconstruction;
+``ratio = dcm_s / full_s``. The line buffer is rasterized before the clock
+starts (the paper treats visible lines as given by a hardware renderer); its
+time is reported as ``lines_s``. Both paths are warmed up first (Dr.Jit
+kernels compiled or loaded from the kernel cache, the sampler's numba kernels
+run once on a tiny image) so neither pays the compilation. The machine's load average is recorded before and after each
+scene, because on a shared machine it moves the numbers; so is the process's
+CPU time of each timed part (``*_cpu_s``, all its threads), which other
+processes' load moves much less.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from oracle.errors import ConfigError
+from oracle.io.files import atomic_write_text, json_default, now_iso, versions
+
+from bench.cost.timing_peers import DEFAULT_PEER, DEFAULT_UNIT_SPP, PEER_FIELDS
+
+__all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "run_to_stage", "time_scene", "time_scenes",
+           "write_timing"]
+
+#: The time target: DCM at most 1/7 of the full render's time at a relative L1 of at most 0.01 (Guo 98 reports 1/4 to 1/15).
+TARGET_RATIO = 1.0 / 7.0
+TARGET_REL_L1 = 0.01
+
+FIELDS = (
+    "scene", "quality", "work_height", "work_width", "spp", "full_s", "dcm_s", "ratio", "rel_l1",
+    "render_noise_rel_l1", "meets_target",
+    "stage", "reached", "evaluated_pct", "n_evaluated", "n_samples", "full_samples", "sampler_s", "oracle_s",
+    "reconstruct_s", "lines_s", "warmup_s", "oracle_samples_per_s", "full_samples_per_s", "load_before",
+    "load_after", "variant", "integrator", "seed", "full_cpu_s", "dcm_cpu_s",
+) + PEER_FIELDS
+
+
+class StopAtMark(Exception):
+    """Raised from a sampler's ``stage_marks`` when the watched stage is recorded."""
+
+
+class _WatchedMarks(dict):
+    """``stage_marks`` that raises :class:`StopAtMark` right after recording ``stage``."""
+
+    def __init__(self, stage, initial=()):
+        super().__init__(initial)
+        self.stage = stage
+
+    def __setitem__(self, key, value):
+        super().__setitem__(key, value)
+        if key == self.stage:
+            raise StopAtMark(key)
+
+
+def run_to_stage(sampler, stage, *, max_idle=8):
+    """Step a bound sampler until it records ``stage`` in its ``stage_marks``, and not one pixel further.
+
+    The sampler's ``stage_marks`` is replaced by a dict that raises
+    :class:`StopAtMark` as the mark is set, which unwinds the step right
+    there; the sampler's state is then exactly that of the mark (its
+    schedule cannot be resumed, but :meth:`~oracle.protocol.Sampler.reconstruct`
+    works).
+
+    Parameters
+    ----------
+    sampler : Sampler
+        Bound, not yet stepped past ``stage``.
+    stage : str
+        Stage-mark name, e.g. DCM's ``end_4x4_blocks``.
+    max_idle : int
+        Steps without progress after which the run is given up.
+
+    Returns
+    -------
+    reached : bool
+        False if the sampler finished (or stalled) without recording ``stage``.
+    """
+    if sampler.oracle is None:
+        raise ValueError("sampler: bind it to an oracle before run_to_stage()")
+    if stage in sampler.stage_marks:
+        return True
+    sampler.stage_marks = _WatchedMarks(stage, sampler.stage_marks)
+    idle = 0
+    try:
+        while not sampler.finished:
+            if sampler.step(sampler.oracle.n_pixels) == 0:
+                idle += 1
+                if idle >= max_idle:
+                    break
+            else:
+                idle = 0
+    except StopAtMark:
+        return True
+    return stage in sampler.stage_marks
+
+
+def _floor(scene, quality, work_shape, spp, full_out, scale):
+    """Relative L1 of the full render against the cached reference of the same settings (NaN if not cached).
+
+    Two independent renders at the same spp differ by their Monte Carlo
+    noise; this is the scale below which DCM's error cannot be told from it.
+    Nothing is rendered: only an existing cache entry is read.
+    """
+    from oracle.io.cache import cache_paths
+    from oracle.io.exr import read_reference
+    from oracle.rendering.render import reference_key
+
+    from bench.measure.metrics import rel_l1
+    from bench.run.runner import output_image
+
+    try:
+        key = reference_key(scene, quality=quality, spp=spp, work_shape=work_shape)
+        path, _ = cache_paths(key)
+        if not path.is_file():
+            return math.nan
+        ref = read_reference(path)
+    except (OSError, ValueError):
+        return math.nan
+    ref_out = output_image(ref.radiance, scale=scale)
+    return rel_l1(ref_out, full_out) if ref_out.shape == full_out.shape else math.nan
+
+
+def _load():
+    try:
+        return float(os.getloadavg()[0])
+    except OSError:  # pragma: no cover - not available on this platform
+        return math.nan
+
+
+def _full_render(mscene, sensor, integrator, spp, *, seed, chunk_spp):
+    """Mean of a full render at ``spp`` in passes of at most ``chunk_spp``; returns (image, seconds)."""
+    import mitsuba as mi
+
+    from oracle.rendering.render import spp_passes
+    from oracle.stats import derive_seed
+
+    acc = None
+    t0 = time.perf_counter()
+    for k, n in enumerate(spp_passes(spp, max_pass=chunk_spp)):
+        img = np.asarray(mi.render(mscene, sensor=sensor, integrator=integrator, spp=n,
+                                   seed=derive_seed(seed, 1 << 20, k)), dtype=np.float64)[..., :3]
+        acc = img * n if acc is None else acc + img * n
+    return (acc / spp).astype(np.float32), time.perf_counter() - t0
+
+
+def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, stage="end_4x4_blocks",
+               sampler="dcm", chunk_spp=64, peers=True, peer=DEFAULT_PEER, peer_unit_spp=DEFAULT_UNIT_SPP,
+               progress=False):
+    """Time a full render and DCM up to ``stage`` on one scene, with the live oracle.
+
+    Parameters
+    ----------
+    scene : str, Path or SceneDesc
+        Built-in scene name, Mitsuba XML file or description.
+    quality : {'ci', 'default', 'paper'}
+        Preset of the work shape and the reference spp.
+    spp : int, optional
+        Samples per pixel of both the full render and each DCM pixel, a
+        multiple of 4; default the preset's reference spp.
+    seed : int
+        Seeds the live oracle, the full render and the sampler.
+    work_shape : (2,) tuple of int, optional
+        Overrides the preset's shape (tests use tiny ones).
+    stage : str
+        DCM stage mark at which the clock stops.
+    sampler : str
+        Sampler spec (a DCM spec; its ``stage_marks`` must name ``stage``).
+    chunk_spp : int
+        Most spp of one ``mi.render`` pass of the full render (passes are
+        powers of four, as the reference renderer's).
+    peers : bool
+        Also time uniform spp and ``peer`` up to DCM's error
+        (:mod:`bench.cost.timing_peers`); their fields are NaN otherwise.
+    peer : str
+        The ``adaptive-spp`` spec of the adaptive peer.
+    peer_unit_spp : int
+        Samples of one pass of the adaptive peer.
+    progress : bool
+        One line per step on stderr.
+
+    Returns
+    -------
+    result : dict
+        Keyed by :data:`FIELDS`. ``reached`` is False when the sampler
+        finished without recording ``stage`` (then the times are those of
+        the whole run).
+    """
+    import sys
+
+    import mitsuba as mi
+
+    from oracle.core import PixelOracle, Reference
+    from oracle.rendering.lines import line_buffer
+    from oracle.rendering.live import LiveMitsubaOracle, scene_parts, trace_pixels
+    from oracle.rendering.scenes import resolve_quality
+
+    from bench.run import registry
+    from bench.measure.metrics import rel_l1
+    from bench.run.runner import output_image
+
+    preset = resolve_quality(quality)
+    spp = int(preset["spp"] if spp is None else spp)
+    if spp < 4 or spp % 4:
+        # The reference sensor's ldsampler renders at least 4 spp per pass, in powers of four.
+        raise ConfigError(f"spp must be a positive multiple of 4 (the full render's ldsampler), got {spp}")
+    chunk_spp = int(chunk_spp)
+    if chunk_spp < 4:
+        raise ConfigError(f"chunk_spp must be at least 4, got {chunk_spp}")
+    spec = registry.parse_spec(sampler)
+
+    def say(msg):
+        if progress:
+            print(f"timing: {msg}", file=sys.stderr, flush=True)
+
+    load_before = _load()
+    mscene, sensor, integrator, table, desc = scene_parts(scene, quality=quality, work_shape=work_shape)
+    H, W = (int(v) for v in desc.work_shape)
+    t0 = time.perf_counter()
+    lines = line_buffer(desc, (H, W))
+    lines_s = time.perf_counter() - t0
+    oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, id_table=table, lines=lines, spp=spp,
+                               seed=seed, meta={"scene": desc.name, "work_shape": f"{H}x{W}"})
+    scale = int(preset["scale"])
+    scale = scale if H >= scale and W >= scale else 1
+
+    # Warm-up: compile (or load from ~/.drjit) both paths' kernels outside the clocks.
+    t0 = time.perf_counter()
+    mi.render(mscene, sensor=sensor, integrator=integrator, spp=4, seed=1)
+    trace_pixels(mscene, np.arange(8) % H, np.arange(8) % W, 1, sensor=sensor, integrator=integrator)
+    # The sampler's numba kernels too (compiled, or loaded from their cache), on a tiny converged image.
+    rng = np.random.default_rng(0)
+    tiny = Reference(np.repeat(rng.random((24, 36, 1), np.float32), 3, axis=2))
+    registry.make_sampler(spec).bind(PixelOracle(tiny), seed=0).run_to(24 * 36)
+    warmup_s = time.perf_counter() - t0
+
+    say(f"{desc.name}: full render {W}x{H} at {spp} spp")
+    c0 = time.process_time()
+    full, full_s = _full_render(mscene, sensor, integrator, spp, seed=seed, chunk_spp=chunk_spp)
+    full_cpu_s = time.process_time() - c0
+
+    say(f"{desc.name}: {spec.text} on the live oracle up to {stage}")
+    smp = registry.make_sampler(spec)
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    smp.bind(oracle, seed=seed)
+    reached = run_to_stage(smp, stage)
+    run_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    work = smp.reconstruct()
+    reconstruct_s = time.perf_counter() - t1
+    dcm_s = run_s + reconstruct_s
+    dcm_cpu_s = time.process_time() - c0
+    full_out = output_image(full, scale=scale)
+    err = rel_l1(full_out, output_image(work, scale=scale))
+    floor = _floor(scene, quality, work_shape, spp, full_out, scale)
+    ratio = dcm_s / full_s if full_s > 0 else math.nan
+    peer_result = {k: math.nan for k in PEER_FIELDS}
+    if peers:
+        from bench.cost.timing_peers import adaptive_time_to_reach, uniform_time_to_reach
+
+        say(f"{desc.name}: uniform spp and {peer} up to DCM's rel L1 {err:.4f}")
+        peer_result.update(uniform_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
+                                                 scale=scale, chunk_spp=chunk_spp, say=say))
+        peer_result.update(adaptive_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
+                                                  scale=scale, spec=peer, unit_spp=peer_unit_spp, lines=lines,
+                                                  say=say))
+    result = {
+        "scene": desc.name,
+        "quality": quality if work_shape is None else f"{quality} (custom)",
+        "work_height": H,
+        "work_width": W,
+        "spp": spp,
+        "full_s": full_s,
+        "dcm_s": dcm_s,
+        "full_cpu_s": full_cpu_s,
+        "dcm_cpu_s": dcm_cpu_s,
+        "ratio": ratio,
+        "rel_l1": err,
+        "render_noise_rel_l1": floor,
+        "meets_target": bool(reached and ratio <= TARGET_RATIO and err <= TARGET_REL_L1),
+        "stage": stage,
+        "reached": reached,
+        "evaluated_pct": 100.0 * oracle.n_evaluated / (H * W),
+        "n_evaluated": int(oracle.n_evaluated),
+        "n_samples": int(oracle.n_samples),
+        "full_samples": int(spp * H * W),
+        "sampler_s": run_s - oracle.time_s,
+        "oracle_s": oracle.time_s,
+        "reconstruct_s": reconstruct_s,
+        "lines_s": lines_s,
+        "warmup_s": warmup_s,
+        "oracle_samples_per_s": oracle.n_samples / oracle.time_s if oracle.time_s > 0 else math.nan,
+        "full_samples_per_s": spp * H * W / full_s if full_s > 0 else math.nan,
+        "load_before": load_before,
+        "load_after": _load(),
+        "variant": mi.variant(),
+        "integrator": str(desc.integrator if desc.xml_path is None else "xml"),
+        "seed": int(seed),
+        **peer_result,
+    }
+    say(f"{desc.name}: full {full_s:.2f} s, DCM {dcm_s:.2f} s at {result['evaluated_pct']:.1f}% "
+        f"(ratio {ratio:.3f}), rel L1 {err:.4f}")
+    return result
+
+
+def time_scenes(scenes, **kwargs):
+    """:func:`time_scene` for each scene, one after the other in this process."""
+    return [time_scene(s, **kwargs) for s in scenes]
+
+
+def write_timing(results, out_dir, *, command=None):
+    """Write ``timing.json`` (results, machine, versions) and ``timing.csv`` (one row per scene).
+
+    Returns
+    -------
+    paths : tuple of Path
+        ``(json_path, csv_path)``.
+    """
+    out = Path(out_dir)
+    doc = {
+        "command": command,
+        "time": now_iso(),
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
+        "versions": versions(("mitsuba", "drjit")),
+        "target": {"ratio": TARGET_RATIO, "rel_l1": TARGET_REL_L1},
+        "results": list(results),
+    }
+    json_path = atomic_write_text(out / "timing.json", json.dumps(doc, indent=1, default=json_default) + "\n")
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=FIELDS, lineterminator="\n", extrasaction="ignore")
+    writer.writeheader()
+    for r in results:
+        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    csv_path = atomic_write_text(out / "timing.csv", buf.getvalue())
+    return json_path, csv_path
+
+
+def format_summary(results, *, peers=True):
+    """The table ``dcm-bench timing`` prints, one line per scene under a header, then the peers' times."""
+    out = [f"{'scene':<10} {'full_s':>8} {'dcm_s':>8} {'ratio':>7} {'pixels':>7} {'rel_l1':>8}  target "
+           f"(ratio <= 1/{1 / TARGET_RATIO:g}, rel L1 <= {TARGET_REL_L1:g})"]
+    for r in results:
+        mark = "met" if r["meets_target"] else "not met"
+        if not r["reached"]:
+            mark += f" ({r['stage']} never reached)"
+        frac = f"1/{1 / r['ratio']:.1f}" if r["ratio"] > 0 else "-"
+        out.append(f"{r['scene']:<10} {r['full_s']:8.2f} {r['dcm_s']:8.2f} {r['ratio']:7.3f} "
+                   f"{r['evaluated_pct']:6.1f}% {r['rel_l1']:8.4f}  {mark}  ({frac}; load average "
+                   f"{r['load_before']:.1f})")
+    if peers:
+        out.append(f"time to reach DCM's rel L1: {'scene':<10} {'dcm_s':>8} {'uniform_s':>10} {'spp':>5} "
+                   f"{'adaptive_s':>11} {'mean spp':>8} {'threshold':>9} (earlier tries)")
+        for r in results:
+            u = f"{r['uniform_s']:10.2f}" + ("" if r["uniform_reached"] else "+")
+            a = f"{r['adaptive_s']:11.2f}" + ("" if r["adaptive_reached"] else "+")
+            out.append(f"{'':27}{r['scene']:<10} {r['dcm_s']:8.2f} {u} {r['uniform_spp']:5d} {a} "
+                       f"{r['adaptive_mean_spp']:8.1f} {r['adaptive_threshold']:9.4g} ({r['adaptive_tries'] - 1}: "
+                       f"{r['adaptive_tries_s']:.2f} s)")
+        out.append("(+: the target was not reached; the time is that of the whole run)")
+    return out

@@ -1,0 +1,211 @@
+"""Time to reach DCM's error for what a renderer's user would do instead: uniform spp, and adaptive spp.
+
+:mod:`bench.cost.timing` measures DCM up to the end of its 4x4 blocks against a
+full render. That answers "how much faster than a full render". This module
+answers "how much faster than what I would do anyway": for the same scene,
+in the same process, against the same full render, the wall time each peer
+needs before its filtered output image is within DCM's relative L1 error.
+
+- ``uniform``: ``mi.render`` of the whole frame, accumulated in passes
+  (16 spp up to 64, then ``chunk_spp``); the error is checked after each pass,
+  so the time is an upper bound with the granularity of one pass.
+- ``adaptive``: :class:`baselines.adaptive_spp.AdaptiveSppSampler` on a
+  :class:`~oracle.rendering.live.LiveMitsubaOracle` whose pass is ``unit_spp``
+  samples; its error is checked after each of its passes (each ``step``).
+  When every pixel has stopped under its noise threshold before the error
+  is reached, the run is repeated with half the threshold (at most
+  ``tries`` runs), as a user lowers Cycles' noise threshold until the image
+  is good enough; the time reported is that of the run that reached it
+  (the earlier runs are the price of not knowing the threshold, and are
+  reported apart).
+
+Wall time and the process's CPU time (all threads) are both recorded; on a
+shared machine the second is the steadier. Only the peer's own work is on the clock: rendering, the sampler's
+bookkeeping and the image it returns. Scoring it against the full render
+(filtering and the error) is not; neither is it for DCM in :mod:`bench.cost.timing`.
+Neither peer may go past the full render's spp per pixel.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from oracle.errors import ConfigError
+
+__all__ = ["DEFAULT_PEER", "PEER_FIELDS", "uniform_time_to_reach", "adaptive_time_to_reach"]
+
+#: Cycles' defaults in the live oracle's units of 16 spp: 64 spp everywhere first (its automatic
+#: minimum at noise threshold 0.01), a check every 16 samples, threshold 0.05 (0.01 times Cycles' 5).
+DEFAULT_PEER = "adaptive-spp[min_passes=4]"
+DEFAULT_UNIT_SPP = 16
+
+PEER_FIELDS = (
+    "uniform_s", "uniform_spp", "uniform_reached", "uniform_rel_l1",
+    "adaptive_spec", "adaptive_unit_spp", "adaptive_s", "adaptive_reached", "adaptive_rel_l1", "adaptive_samples",
+    "adaptive_mean_spp", "adaptive_oracle_s", "adaptive_threshold", "adaptive_tries", "adaptive_tries_s",
+    "uniform_cpu_s", "adaptive_cpu_s",
+)
+
+
+def check_peer(spec=None):
+    """The adaptive peer's spec (default :data:`DEFAULT_PEER`); anything but an ``adaptive-spp`` spec is refused."""
+    from bench.run.registry import parse_spec
+
+    peer = spec or DEFAULT_PEER
+    if parse_spec(peer).sampler != "adaptive-spp":
+        raise ConfigError(f"--peer: expected an adaptive-spp spec, got {peer!r}")
+    return peer
+
+
+def _uniform_passes(spp, chunk_spp):
+    """Pass sizes: 16 up to 64 spp, then ``chunk_spp`` (powers of four for the ldsampler, as the full render)."""
+    out, done = [], 0
+    while done < spp:
+        n = 16 if done < 64 else int(chunk_spp)
+        n = min(n, spp - done)
+        out.append(n)
+        done += n
+    return out
+
+
+def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, chunk_spp=64,
+                          say=None):
+    """Wall time of full-frame rendering until its output image is within ``target`` rel L1 of ``full_out``.
+
+    Parameters
+    ----------
+    mscene, sensor, integrator
+        As :func:`oracle.rendering.live.scene_parts` returns them.
+    full_out : (M, N, 3) float32 ndarray
+        The filtered full render being compared against (other seeds).
+    target : float
+        Relative L1 to reach (DCM's).
+    spp : int
+        Most spp per pixel (the full render's).
+    seed : int
+    scale : int
+        Filter-down factor of the output image.
+    chunk_spp : int
+
+    Returns
+    -------
+    result : dict
+        ``uniform_s`` (rendering time up to the first pass within target, or
+        of all passes), ``uniform_spp``, ``uniform_reached``, ``uniform_rel_l1``.
+    """
+    import mitsuba as mi
+
+    from oracle.stats import derive_seed
+
+    from bench.measure.metrics import rel_l1
+    from bench.run.runner import output_image
+
+    acc = None
+    done = 0
+    clock = cpu = 0.0
+    err = math.nan
+    for k, n in enumerate(_uniform_passes(spp, chunk_spp)):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        img = np.asarray(mi.render(mscene, sensor=sensor, integrator=integrator, spp=n,
+                                   seed=derive_seed(seed, 1 << 21, k)), dtype=np.float64)[..., :3]
+        acc = img * n if acc is None else acc + img * n
+        done += n
+        work = (acc / done).astype(np.float32)
+        clock += time.perf_counter() - t0
+        cpu += time.process_time() - c0
+        err = rel_l1(full_out, output_image(work, scale=scale))
+        if err <= target:
+            break
+    if say is not None:
+        say(f"uniform: {done} spp in {clock:.2f} s, rel L1 {err:.4f} (target {target:.4f})")
+    return {"uniform_s": clock, "uniform_cpu_s": cpu, "uniform_spp": done, "uniform_reached": bool(err <= target),
+            "uniform_rel_l1": err}
+
+
+def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, spec=DEFAULT_PEER,
+                           unit_spp=DEFAULT_UNIT_SPP, lines=None, tries=3, say=None):
+    """Wall time of ``adaptive-spp`` on the live oracle until its output image is within ``target`` of ``full_out``.
+
+    Parameters
+    ----------
+    spec : str
+        An ``adaptive-spp`` spec; ``max_passes`` defaults to ``spp // unit_spp``.
+    unit_spp : int
+        Samples of one pass of the live oracle (at most ``spp // 8``, at least 1).
+    tries : int
+        Most runs, the threshold halved after each run that stopped short of ``target``.
+    Other parameters as :func:`uniform_time_to_reach`.
+
+    Returns
+    -------
+    result : dict
+        ``adaptive_s`` (sampler and oracle time up to the first check within
+        target, or to its end), ``adaptive_reached``, ``adaptive_rel_l1``,
+        ``adaptive_samples``, ``adaptive_mean_spp``, ``adaptive_oracle_s``,
+        ``adaptive_threshold`` (of that run), ``adaptive_tries`` and
+        ``adaptive_tries_s`` (the time of the runs before it).
+    """
+    from bench.run import registry
+
+    # At small spp (tests, ci quality) the pass shrinks so that a few passes still fit under spp.
+    unit_spp = max(1, min(int(unit_spp), spp // 8))
+    if spp % unit_spp:
+        raise ValueError(f"unit_spp must divide spp={spp}, got {unit_spp}")
+    parsed = registry.parse_spec(spec)
+    if parsed.sampler != "adaptive-spp":
+        raise ValueError(f"the adaptive peer must be an adaptive-spp spec, got {spec!r}")
+    params = dict(parsed.params)
+    params.setdefault("max_passes", spp // unit_spp)
+    if params["max_passes"] * unit_spp > spp:
+        raise ValueError(f"{spec}: max_passes x {unit_spp} spp is beyond the full render's {spp} spp")
+    threshold = float(params.get("threshold", 0.05))
+    before_s = 0.0
+    for k in range(max(1, int(tries))):
+        params["threshold"] = threshold
+        result = _adaptive_run(registry.Spec("adaptive-spp", tuple(params.items())).text, mscene, sensor, integrator,
+                               full_out, target, unit_spp=unit_spp, seed=seed, scale=scale, lines=lines, say=say)
+        result.update(adaptive_threshold=threshold, adaptive_tries=k + 1, adaptive_tries_s=before_s)
+        if result["adaptive_reached"] or result["adaptive_mean_spp"] >= params["max_passes"] * unit_spp:
+            break  # reached, or every pixel at its most passes: a lower threshold cannot help
+        before_s += result["adaptive_s"]
+        threshold /= 2
+    return result
+
+
+def _adaptive_run(text, mscene, sensor, integrator, full_out, target, *, unit_spp, seed, scale, lines, say):
+    from oracle.rendering.live import LiveMitsubaOracle
+
+    from bench.run import registry
+    from bench.measure.metrics import rel_l1
+    from bench.run.runner import output_image
+
+    oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, spp=unit_spp, seed=seed + 7919,
+                               lines=lines, ids=False)
+    smp = registry.make_sampler(text)
+    H, W = oracle.shape
+    clock = cpu = 0.0
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    smp.bind(oracle, seed=seed)
+    err = math.nan
+    while not smp.finished:
+        before = oracle.n_samples
+        smp.step(oracle.n_pixels)
+        work = smp.reconstruct()
+        clock += time.perf_counter() - t0
+        cpu += time.process_time() - c0
+        err = rel_l1(full_out, output_image(work, scale=scale))
+        if err <= target or oracle.n_samples == before:
+            break
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+    if say is not None:
+        say(f"{text}: {clock:.2f} s, {oracle.n_samples / (H * W):.1f} spp on average, rel L1 {err:.4f} "
+            f"(target {target:.4f})")
+    return {"adaptive_spec": text, "adaptive_unit_spp": unit_spp, "adaptive_s": clock, "adaptive_cpu_s": cpu,
+            "adaptive_reached": bool(err <= target), "adaptive_rel_l1": err, "adaptive_samples": int(oracle.n_samples),
+            "adaptive_mean_spp": oracle.n_samples / (H * W), "adaptive_oracle_s": oracle.time_s}

@@ -1,0 +1,715 @@
+"""Run a benchmark matrix (scenes x sampler specs x seeds) and write its rows, artifacts and manifest.
+
+Each (scene, spec, seed) run binds a fresh sampler to a counting oracle and
+steps it once from 0% to its largest checkpoint, scoring the reconstruction at
+every checkpoint on the way. A run's rows reach ``DIR/results.csv`` as soon as
+the run ends (appended under an exclusive lock and fsync'ed), so an
+interrupted matrix keeps every finished run and ``resume=True`` runs only what
+is missing. The files follow :mod:`bench.store.layout`.
+The columns of ``results.csv`` are :data:`bench.store.results.COLUMNS`.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import multiprocessing
+import os
+import shlex
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from oracle.core import PixelOracle, Reference
+from oracle.errors import ConfigError, SamplerError, SceneError
+from oracle.io.files import (
+    atomic_save_npz,
+    atomic_write_text,
+    now_iso,
+    versions,
+)
+
+from bench.run import registry
+from bench.run.cluster import run_on_cluster, write_files
+from bench.run.config import parse_checkpoints, parse_seeds
+from bench.store.layout import RunLayout
+from bench.measure.metrics import compute_metrics, noise_floor, rel_l1, rel_l2
+from bench.store.results import (
+    COLUMNS,
+    append_rows,
+    check_header,
+    completed_runs,
+    update_json,
+)
+
+__all__ = [
+    "SceneSource",
+    "RunSummary",
+    "parse_specs",
+    "scene_source",
+    "rerenderable_scene",
+    "with_xml_options",
+    "load_reference",
+    "output_image",
+    "reference_floor",
+    "scale_of",
+    "run_one",
+    "run_matrix",
+]
+
+_DEFAULT_SCALE = 3
+
+
+# -- scenes and references ---------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneSource:
+    """Where a scene's reference comes from.
+
+    ``kind`` is ``"builtin"`` (a name of ``oracle.rendering.scenes.SCENES``), ``"xml"``
+    (a Mitsuba scene file), ``"exr"`` (a reference EXR) or ``"object"`` (a
+    :class:`~oracle.core.Reference` given in-process). ``entry`` is what
+    named it (a suite's ``scenes`` entry: a name, file, directory or glob).
+    ``options`` are an XML scene's render options as ``(name, value)`` pairs:
+    ``work_shape`` (rows, cols) or ``"film"``, ``defines`` (pairs), ``sensor``.
+    """
+
+    label: str
+    kind: str
+    value: object
+    quality: str = "default"
+    entry: str = ""
+    options: tuple = ()
+
+    def render_options(self):
+        """``options`` as keywords of :func:`oracle.rendering.render.get_reference`."""
+        opts = dict(self.options)
+        if "defines" in opts:
+            opts["defines"] = dict(opts["defines"])
+        return opts
+
+
+def with_xml_options(sources, *, size=None, defines=None, sensor=None):
+    """``sources`` with ``run``'s ``--size``, ``--define`` and ``--sensor`` applied to their XML scenes.
+
+    Raises
+    ------
+    ConfigError
+        An option given but no XML scene to apply it to.
+    """
+    from oracle.rendering.xml_scene import parse_defines, parse_size
+
+    opts = []
+    if size is not None:
+        opts.append(("work_shape", parse_size(size)))
+    if defines:
+        opts.append(("defines", tuple(parse_defines(defines).items())))
+    if sensor is not None:
+        if int(sensor) < 0:
+            raise ConfigError(f"--sensor must be >= 0, got {sensor}")
+        opts.append(("sensor", int(sensor)))
+    if not opts:
+        return list(sources)
+    if not any(s.kind == "xml" for s in sources):
+        raise ConfigError("--size, --define and --sensor apply to Mitsuba .xml scenes, and the run has none")
+    return [dataclasses.replace(s, options=tuple(opts)) if s.kind == "xml" else s for s in sources]
+
+
+def rerenderable_scene(scene, *, quality="default"):
+    """A built-in name or ``.xml`` path that can be rendered again (commands that render their own passes).
+
+    Raises
+    ------
+    SceneError
+        For a reference EXR, which holds pixels but no scene to re-render.
+    """
+    src = scene_source(scene, quality=quality)
+    if src.kind == "exr":
+        raise SceneError(f"scene {scene!r}: a reference EXR cannot be re-rendered; give a built-in name or a .xml file")
+    return src.value
+
+
+def scene_source(scene, *, quality="default"):
+    """Validate a scene argument without loading it.
+
+    Parameters
+    ----------
+    scene : str, Path, (str, Reference) tuple or SceneSource
+        A built-in name, a ``.xml`` or ``.exr`` path, or a label and an
+        in-memory reference.
+    quality : str, optional
+        Quality preset used when the scene is rendered.
+
+    Returns
+    -------
+    SceneSource
+    """
+    if isinstance(scene, SceneSource):
+        return scene
+    if isinstance(scene, tuple) and len(scene) == 2 and isinstance(scene[1], Reference):
+        return SceneSource(str(scene[0]), "object", scene[1], str(scene[1].meta.get("quality", "")))
+    if isinstance(scene, Reference):
+        return SceneSource(str(scene.meta.get("scene", "reference")), "object", scene,
+                           str(scene.meta.get("quality", "")))
+    if not isinstance(scene, (str, Path)) or not str(scene).strip():
+        raise SceneError(f"scene must be a built-in name or a .xml/.exr path, got {scene!r}")
+    text = str(scene).strip()
+    low = text.lower()
+    if low.endswith((".xml", ".exr")):
+        path = Path(text).expanduser()
+        if not path.is_file():
+            raise SceneError(f"scene file {text!r} does not exist")
+        kind = "xml" if low.endswith(".xml") else "exr"
+        return SceneSource(path.stem, kind, str(path.resolve()), quality if kind == "xml" else "file")
+    from oracle.rendering.scenes import SCENES
+
+    if text not in SCENES:
+        raise SceneError(f"unknown scene {text!r}; valid scenes: {', '.join(SCENES)} (or a .xml or .exr file)")
+    return SceneSource(text, "builtin", text, quality)
+
+
+def load_reference(source, *, progress=True, client=None):
+    """Load (rendering and caching if needed) the reference of a scene.
+
+    Parameters
+    ----------
+    source : SceneSource
+    progress : bool, optional
+        Show the renderer's progress bar.
+    client : distributed.Client, optional
+        Render a missing reference in tiles on this cluster
+        (:func:`oracle.rendering.tiles.get_reference_tiled`).
+
+    Returns
+    -------
+    reference : Reference
+        With finite radiance.
+    path : Path or None
+        The file it was read from (the cache entry for rendered scenes).
+
+    Raises
+    ------
+    InvalidReference, OSError
+        Non-finite radiance or an unreadable file, naming the scene.
+    """
+    if source.kind == "object":
+        ref, path = source.value, None
+    elif source.kind == "exr":
+        from oracle.io.exr import read_reference
+
+        ref, path = read_reference(source.value), Path(source.value)
+    elif client is not None:
+        from oracle.rendering.tiles import get_reference_tiled
+
+        ref, path = get_reference_tiled(source.value, quality=source.quality, client=client, progress=progress,
+                                        **source.render_options())
+    else:
+        from oracle.rendering.render import get_reference
+
+        ref, path = get_reference(source.value, quality=source.quality, progress=progress, **source.render_options())
+    ref.require_finite(what=f"scene {source.label!r}")
+    return ref, path
+
+
+def output_image(image, *, scale):
+    """The output image scored by the metrics: the work image filtered down by ``scale`` (1 keeps it)."""
+    if scale == 1:
+        return np.ascontiguousarray(image, dtype=np.float32)
+    from oracle.filter import filter_down
+
+    return filter_down(image, scale=scale)
+
+
+def reference_floor(ref, *, scale, ref_out=None, names=None):
+    """The noise floor of a reference on its output image, from its two halves (None without halves).
+
+    Parameters
+    ----------
+    ref : Reference
+    scale : int
+        Filter-down factor, as for :func:`output_image`.
+    ref_out : (M, N, 3) float32 ndarray, optional
+        ``output_image(ref.radiance, scale=scale)`` when the caller has it already.
+    names : sequence of str, optional
+        Metrics, as in :func:`bench.measure.metrics.noise_floor`.
+
+    Returns
+    -------
+    floor : dict of str to float or None
+    """
+    if ref.halves is None:
+        return None
+    if ref_out is None:
+        ref_out = output_image(ref.radiance, scale=scale)
+    halves = np.stack([output_image(ref.halves[k], scale=scale) for k in range(2)])
+    return noise_floor(ref_out, halves, names=names)
+
+
+def scale_of(ref):
+    try:
+        scale = int(ref.meta.get("scale", _DEFAULT_SCALE))
+    except (TypeError, ValueError):
+        scale = _DEFAULT_SCALE
+    h, w = ref.shape
+    # A user EXR too small to filter down is scored on its work image.
+    return scale if scale >= 1 and h >= scale and w >= scale else 1
+
+
+def parse_specs(samplers):
+    """Canonical texts of sampler specs, deduplicated, each validated by the registry.
+
+    A registered plugin whose module cannot be imported is reported as a
+    ``ValueError`` naming the spec, like an unknown name.
+    """
+    if isinstance(samplers, str):
+        samplers = [samplers]
+    out = []
+    for s in samplers:
+        try:
+            out.append(registry.parse_spec(s).text)
+        except ImportError as exc:
+            raise SamplerError(f"sampler {str(s)!r} is registered but cannot be loaded: {exc}") from None
+    if not out:
+        raise ConfigError("samplers: expected at least one sampler spec")
+    return list(dict.fromkeys(out))
+
+
+# -- one run -----------------------------------------------------------------------------------------------------
+
+
+def _params_json(spec):
+    params = dict(spec.params)
+    if spec.reconstructor and spec.recon_params:
+        params["+" + spec.reconstructor] = dict(spec.recon_params)
+    return json.dumps(params, sort_keys=True, default=str)
+
+
+def _stage_of(sampler):
+    for obj in (sampler, getattr(sampler, "inner", None)):
+        stage = getattr(obj, "stage", None)
+        if stage is not None:
+            return str(stage)
+    return ""
+
+
+def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=None, reference_out=None, scale=None,
+            on_checkpoint=None):
+    """Run one sampler spec on one reference and score it at every checkpoint.
+
+    Parameters
+    ----------
+    reference : Reference
+        Finite work-image reference.
+    spec : str or registry.Spec
+    seed : int
+    checkpoints : sequence of float
+        Percentages in (0, 100]; the run goes once to the largest.
+    scene : str
+        Label written in the ``scene`` column.
+    quality : str, optional
+        Written in the ``quality`` column.
+    layout : RunLayout, optional
+        Where to write the checkpoint artifacts and ``stages.json``; none if omitted.
+    reference_out : (h, w, 3) float32 ndarray, optional
+        The filtered reference, if already computed.
+    scale : int, optional
+        Filter-down factor; default the reference's ``meta["scale"]`` (3).
+    on_checkpoint : callable, optional
+        Called with each checkpoint percentage once it is scored (progress display).
+
+    Returns
+    -------
+    rows : list of dict
+        One per checkpoint, keyed by :data:`COLUMNS`. A failure does not
+        raise: checkpoints after it get ``status="error"`` rows.
+    """
+    checkpoints = parse_checkpoints(checkpoints)
+    scale = scale_of(reference) if scale is None else int(scale)
+    if reference_out is None:
+        reference_out = output_image(reference.radiance, scale=scale)
+    h, w = reference.shape
+    n_pix = h * w
+    base = {c: "" for c in COLUMNS}
+    base.update(scene=scene, seed=int(seed), quality=quality, work_height=h, work_width=w)
+    rows = []
+    sampler_s = oracle_s = 0.0
+    spec_text = str(spec)
+    t_start = time.perf_counter()
+    sampler = None
+    try:
+        spec = registry.parse_spec(spec)
+        spec_text = spec.text
+        base.update(sampler=spec_text, params=_params_json(spec))
+        oracle = PixelOracle(reference)
+        sampler = registry.make_sampler(spec)
+        sampler.bind(oracle, seed=int(seed))
+        sampler_s += time.perf_counter() - t_start - oracle.time_s
+        oracle_s = oracle.time_s
+        for pct in checkpoints:
+            target = n_pix if pct >= 100 else min(n_pix, max(1, int(round(pct / 100 * n_pix))))
+            o0, t0 = oracle.time_s, time.perf_counter()
+            sampler.run_to(target)
+            d_oracle = oracle.time_s - o0
+            sampler_s += time.perf_counter() - t0 - d_oracle
+            oracle_s += d_oracle
+            if pct >= 100 and not sampler.finished:
+                raise RuntimeError(
+                    f"{spec_text} stopped at {oracle.n_evaluated} of {n_pix} pixels without finishing "
+                    "(the 100% checkpoint requires a finished sampler)"
+                )
+            t0 = time.perf_counter()
+            work = sampler.reconstruct()
+            reconstruct_s = time.perf_counter() - t0
+            if work.shape != reference.radiance.shape:
+                raise ValueError(f"{spec_text}: reconstruct() returned shape {work.shape}, "
+                                 f"expected {reference.radiance.shape}")
+            if not np.isfinite(work).all():
+                raise ValueError(f"{spec_text}: reconstruct() returned non-finite values")
+            out = output_image(work, scale=scale)
+            row = dict(base)
+            row.update(compute_metrics(reference_out, out))
+            row.update(
+                checkpoint_pct=pct,
+                evaluated_pct=100.0 * oracle.n_evaluated / n_pix,
+                n_evaluated=oracle.n_evaluated,
+                n_requests=oracle.n_requests,
+                n_samples=oracle.n_samples,
+                rel_l1_work=rel_l1(reference.radiance, work),
+                rel_l2_work=rel_l2(reference.radiance, work),
+                sampler_s=sampler_s,
+                reconstruct_s=reconstruct_s,
+                oracle_s=oracle_s,
+                stage=_stage_of(sampler),
+                notes="; ".join(map(str, sampler.notes)),
+                status="ok",
+            )
+            if layout is not None:
+                atomic_save_npz(layout.checkpoint_npz(scene, spec_text, seed, pct), out=out,
+                                 mask=np.packbits(oracle.mask.ravel()), work_shape=np.array([h, w]))
+            row["wall_s"] = time.perf_counter() - t_start
+            rows.append(row)
+            if on_checkpoint is not None:
+                on_checkpoint(pct)
+        if layout is not None:
+            marks = {str(k): int(v) for k, v in dict(sampler.stage_marks).items()}
+            atomic_write_text(layout.stages_json(scene, spec_text, seed), json.dumps(marks, indent=1))
+    except Exception as exc:  # a failing sampler must not stop the matrix: it becomes error rows
+        done = {r["checkpoint_pct"] for r in rows}
+        message = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+        for pct in checkpoints:
+            if pct in done:
+                continue
+            row = dict(base)
+            row.update(sampler=spec_text, checkpoint_pct=pct, status="error", error=message,
+                       wall_s=time.perf_counter() - t_start)
+            if sampler is not None:
+                row["notes"] = "; ".join(map(str, sampler.notes))
+            rows.append(row)
+    return rows
+
+
+# -- manifest and references.json ---------------------------------------------------------------------------------
+
+
+def _git_revision():
+    try:
+        res = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (res.stdout.strip() or None) if res.returncode == 0 else None
+
+
+# -- the matrix --------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class RunSummary:
+    """What :func:`run_matrix` did."""
+
+    run_dir: Path
+    n_runs: int
+    n_skipped: int
+    n_failed: int
+    failures: list
+
+
+_WORKER_REFS: dict = {}
+
+
+def _worker_reference(source):
+    key = (source.label, source.kind, str(source.value) if source.kind != "object" else id(source.value))
+    if key not in _WORKER_REFS:
+        ref, _ = load_reference(source, progress=False)
+        scale = scale_of(ref)
+        _WORKER_REFS.clear()  # one scene at a time keeps a worker's memory flat
+        _WORKER_REFS[key] = (ref, output_image(ref.radiance, scale=scale), scale)
+    return _WORKER_REFS[key]
+
+
+def _run_task(task):
+    source, spec, seed, checkpoints, root = task
+    ref, ref_out, scale = _worker_reference(source)
+    return run_one(ref, spec, seed, checkpoints, scene=source.label, quality=source.quality,
+                   layout=RunLayout(root), reference_out=ref_out, scale=scale)
+
+
+def _check_writable(root):
+    root = Path(root)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        probe = root / f".write-test.{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"output directory {str(root)!r} is not writable: {exc.strerror or exc}") from None
+    if not root.is_dir():
+        raise ConfigError(f"output path {str(root)!r} is not a directory")
+
+
+def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="default", jobs=1, resume=False,
+               progress=None, command=None, matrix_name=None, config=None, scheduler=None, scheduler_file=None):
+    """Run every (scene, sampler spec, seed) and write the run directory.
+
+    Everything is validated before any work starts: scene names and files,
+    sampler specs, checkpoints, seeds, the output directory and the
+    references' radiance.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Run directory (created); see :mod:`bench.store.layout`.
+    scenes : sequence
+        Items accepted by :func:`scene_source` (names, paths, ``(label, Reference)``).
+    samplers : sequence of str
+        Registry specs, e.g. ``"dcm"``, ``"random+linear"``, ``"dcm[tc=0.1]"``.
+    checkpoints : str or sequence of float
+        Percentages in (0, 100].
+    seeds : int or sequence of int, optional
+        A count ``N`` (seeds ``0..N-1``) or explicit seeds.
+    quality : str, optional
+        Preset for rendered scenes.
+    jobs : int, optional
+        Worker processes; runs are independent, each worker loads the
+        reference from its file once.
+    resume : bool, optional
+        Skip runs already complete (all checkpoints ``ok``) in ``out_dir``.
+    progress : bool or None, optional
+        Progress bar on stderr; ``None`` shows it on a terminal only.
+    command : str, optional
+        Command line recorded in the manifest (default ``sys.argv``).
+    matrix_name, config : str, optional
+        Recorded in the manifest; ``dcm-bench check`` picks thresholds by matrix name.
+    scheduler : str or distributed.Client, optional
+        Run on this Dask cluster instead (``jobs`` is then unused): an
+        address, or a connected client (left open). Missing references are
+        rendered there in tiles. See :mod:`bench.run.cluster`.
+    scheduler_file : str or Path, optional
+        The scheduler's JSON file, instead of ``scheduler``.
+
+    Returns
+    -------
+    RunSummary
+    """
+    checkpoints = parse_checkpoints(checkpoints)
+    seeds = parse_seeds(seeds)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
+    specs = parse_specs(samplers)
+    if isinstance(scenes, (str, Path, Reference)) or (
+        isinstance(scenes, tuple) and len(scenes) == 2 and isinstance(scenes[1], Reference)
+    ):
+        scenes = [scenes]
+    sources = [scene_source(s, quality=quality) for s in scenes]
+    if not sources:
+        raise ConfigError("scenes: expected at least one scene")
+    labels = [s.label for s in sources]
+    dupes = sorted({x for x in labels if labels.count(x) > 1})
+    if dupes:
+        raise ConfigError(f"scenes: two scenes share the label(s) {', '.join(dupes)}; rename a file")
+    layout = RunLayout(out_dir)
+    _check_writable(layout.root)
+    check_header(layout.results)
+    show = sys.stderr.isatty() if progress is None else bool(progress)
+    client, own_client = None, False
+    if scheduler is not None or scheduler_file is not None:
+        from bench.run.cluster import connect
+
+        if scheduler is not None and not isinstance(scheduler, (str, Path)):
+            client = scheduler
+        else:
+            client, own_client = connect(scheduler, scheduler_file=scheduler_file), True
+    try:
+        return _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, jobs, resume, show,
+                           command, matrix_name, config, client)
+    finally:
+        if own_client:
+            client.close()
+
+
+def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, jobs, resume, show, command,
+                matrix_name, config, client):
+    from tqdm import tqdm
+
+    # References first: a NaN radiance or an unreadable file fails before any sampler runs.
+    loaded = {}
+    for src in sources:
+        ref, path = load_reference(src, progress=show, client=client)
+        scale = scale_of(ref)
+        ref_out = output_image(ref.radiance, scale=scale)
+        floor = reference_floor(ref, scale=scale, ref_out=ref_out)
+        loaded[src.label] = (src, ref, path, ref_out, scale, floor)
+        layout.scene_dir(src.label).mkdir(parents=True, exist_ok=True)
+        atomic_save_npz(layout.reference_npz(src.label), out=ref_out, work_shape=np.array(ref.shape))
+
+    def add_refs(current):
+        for label, (src, ref, path, ref_out, scale, floor) in loaded.items():
+            current[label] = {
+                "path": None if path is None else str(path),
+                "kind": src.kind,
+                "quality": src.quality,
+                "sha256": ref.digest(),
+                "work_shape": list(ref.shape),
+                "output_shape": list(ref_out.shape[:2]),
+                "scale": scale,
+                "meta": ref.meta,
+                "floor": floor,
+            }
+        return current
+
+    update_json(layout.references, add_refs)
+    started = now_iso()
+    invocation = {
+        "invocation": f"{socket.gethostname()}:{os.getpid()}:{time.time_ns()}",
+        "command": command if command is not None else shlex.join(sys.argv),
+        "matrix": matrix_name,
+        "config": None if config is None else str(config),
+        "scenes": labels,
+        "scene_sources": {s.label: {"kind": s.kind, "source": None if s.kind == "object" else str(s.value),
+                                    "entry": s.entry or None,
+                                    **({"options": s.render_options()} if s.options else {})} for s in sources},
+        "samplers": specs,
+        "checkpoints": list(checkpoints),
+        "seeds": list(seeds),
+        "quality": quality,
+        "jobs": jobs,
+        **({} if client is None else {"scheduler": client.scheduler.address}),
+        "resume": bool(resume),
+        "git_revision": _git_revision(),
+        "references": {label: v[1].digest() for label, v in loaded.items()},
+        "start_time": started,
+        "end_time": None,
+        "status": "running",
+    }
+
+    def add_manifest(current):
+        history = list(current.get("history", []))
+        if current.get("start_time"):
+            history.append({k: current.get(k) for k in invocation})
+        stamps = versions()
+        refs = dict(current.get("references", {}))
+        refs.update(invocation["references"])
+        return {"toolkit": stamps["toolkit"], "versions": stamps, **invocation,
+                "references": refs, "history": history}
+
+    update_json(layout.manifest, add_manifest)
+
+    done = completed_runs(layout.root, checkpoints) if resume else set()
+    tasks, skipped = [], 0
+    for label in labels:
+        for spec in specs:
+            for seed in seeds:
+                if (label, spec, seed) in done:
+                    skipped += 1
+                    continue
+                tasks.append((label, spec, seed))
+
+    failures = []
+    status = "interrupted"
+    bar = tqdm(total=len(tasks), desc="runs", unit="run", file=sys.stderr, disable=not show, dynamic_ncols=True)
+
+    def record(label, spec, seed, rows, files=None):
+        if files:
+            write_files(layout.root, files)  # before the rows: a row on disk has its artifacts
+        append_rows(layout.root, rows)
+        errors = [r["error"] for r in rows if r["status"] != "ok"]
+        if errors:
+            failures.append((label, spec, seed, errors[0]))
+            bar.write(f"dcm-bench: run failed: {label} {spec} seed {seed}: {errors[0]}", file=sys.stderr)
+        bar.update(1)
+
+    try:
+        if client is not None:
+            run_on_cluster(client, tasks, {label: (v[1], v[0].quality) for label, v in loaded.items()},
+                           checkpoints, record=record, bar=bar,
+                           error_rows=lambda label, spec, seed, exc: _error_rows(loaded[label], spec, seed,
+                                                                                 checkpoints, exc))
+        elif jobs == 1 or len(tasks) <= 1:
+            for label, spec, seed in tasks:
+                src, ref, _, ref_out, scale, _ = loaded[label]
+                bar.set_postfix_str(f"{label} {spec} s{seed}")
+
+                def tick(pct, what=f"{label} {spec} s{seed}"):
+                    bar.set_postfix_str(f"{what} {pct:g}%")
+
+                rows = run_one(ref, spec, seed, checkpoints, scene=label, quality=src.quality, layout=layout,
+                               reference_out=ref_out, scale=scale, on_checkpoint=tick)
+                record(label, spec, seed, rows)
+        else:
+            # Workers reload the reference from its file (the cache) rather than receive pickled arrays;
+            # spawn, because forking a process that has run OpenMP (FLIP) or Dr.Jit threads can deadlock.
+            worker_src = {}
+            for label, (src, ref, path, *_rest) in loaded.items():
+                worker_src[label] = src if path is None else SceneSource(label, "exr", str(path), src.quality)
+            ctx = multiprocessing.get_context("spawn")
+            with concurrent.futures.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+                futures = {
+                    pool.submit(_run_task, (worker_src[label], spec, seed, checkpoints, str(layout.root))):
+                        (label, spec, seed)
+                    for label, spec, seed in tasks
+                }
+                try:
+                    for fut in concurrent.futures.as_completed(futures):
+                        label, spec, seed = futures[fut]
+                        try:
+                            rows = fut.result()
+                        except Exception as exc:  # a worker that died: its run becomes error rows
+                            rows = _error_rows(loaded[label], spec, seed, checkpoints, exc)
+                        record(label, spec, seed, rows)
+                except BaseException:
+                    # Ctrl-C or kill: stop the workers now rather than let their runs finish unrecorded.
+                    for proc in list(getattr(pool, "_processes", {}).values()):
+                        proc.terminate()
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
+        status = "complete"
+    finally:
+        bar.close()
+        end = now_iso()
+        update_json(layout.manifest, lambda m: _finish_manifest(m, invocation["invocation"], end, status))
+    return RunSummary(layout.root, len(tasks), skipped, len(failures), failures)
+
+
+def _finish_manifest(manifest, invocation, end, status):
+    # Another run may have started in the same directory meanwhile: then ours is in its history.
+    for entry in [manifest, *manifest.get("history", [])]:
+        if entry.get("invocation") == invocation:
+            entry.update(end_time=end, status=status)
+    return manifest
+
+
+def _error_rows(entry, spec, seed, checkpoints, exc):
+    src, ref, *_ = entry
+    message = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+    rows = []
+    for pct in checkpoints:
+        row = {c: "" for c in COLUMNS}
+        row.update(scene=src.label, sampler=spec, params="", seed=seed, checkpoint_pct=pct, quality=src.quality,
+                   work_height=ref.shape[0], work_width=ref.shape[1], status="error", error=message)
+        rows.append(row)
+    return rows

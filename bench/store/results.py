@@ -1,0 +1,235 @@
+"""The ``results.csv`` contract: its columns, typed reading, appending under the lock, completeness for resume.
+
+Columns (:data:`COLUMNS`, a stable contract):
+
+=================  ===========================================================
+scene              scene label (built-in name, or the file's stem)
+sampler            canonical spec text (``Spec.text``), e.g. ``dcm[tc=0.1]``
+params             JSON of the spec's parameters; reconstructor ones under
+                   ``"+NAME"``
+seed               sampler seed
+checkpoint_pct     requested percentage of work pixels
+evaluated_pct      percentage actually evaluated (the x-axis)
+n_evaluated        distinct pixels evaluated; n_requests: pixels requested
+                   including repeats; n_samples: n_evaluated x reference spp
+rel_l1 ... de2000  :data:`bench.measure.metrics.METRICS` on the output image (the work
+                   image after ``oracle.filter.filter_down``)
+rel_l1_work,       the relative norms on the work image itself
+rel_l2_work
+sampler_s          sampler time from bind to this checkpoint, oracle time
+                   excluded (cumulative)
+reconstruct_s      time of this checkpoint's ``reconstruct()`` alone
+oracle_s           time inside ``oracle.evaluate`` (cumulative)
+wall_s             wall time of the run up to this row, scoring included
+stage              the sampler's ``stage`` attribute, if it has one
+quality            reference quality preset (``file`` for a user EXR)
+work_height/width  work-image shape
+notes              the sampler's notes, joined with ``"; "``
+status             ``ok`` or ``error``
+error              ``Type: message`` for error rows
+=================  ===========================================================
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from oracle.errors import ConfigError
+from oracle.io.files import atomic_write_text, file_lock, json_default
+
+from bench.store.layout import RunLayout
+from bench.measure.metrics import METRIC_COLUMNS
+
+__all__ = ["COLUMNS", "NUMERIC_COLUMNS", "LOCK_NAME", "read_results", "ok_rows", "run_key",
+           "append_rows", "completed_runs", "locked", "update_json"]
+
+COLUMNS = (
+    "scene", "sampler", "params", "seed", "checkpoint_pct", "evaluated_pct", "n_evaluated", "n_requests",
+    "n_samples", *METRIC_COLUMNS, "sampler_s", "reconstruct_s", "oracle_s", "wall_s", "stage", "quality", "work_height", "work_width", "notes", "status", "error",
+)
+#: Read as float (a blank cell is NaN); ``seed`` is read as int.
+NUMERIC_COLUMNS = (
+    "checkpoint_pct", "evaluated_pct", "n_evaluated", "n_requests", "n_samples", *METRIC_COLUMNS, "sampler_s", "reconstruct_s", "oracle_s", "wall_s", "work_height", "work_width",
+)
+_REQUIRED = ("scene", "sampler", "seed", "checkpoint_pct", "status")
+# Serialises writers of one run directory (two ``dcm-bench run -o DIR`` at once).
+LOCK_NAME = ".lock"
+
+
+def locked(root):
+    """The exclusive lock of run directory ``root`` (created if missing), as a context manager."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    return file_lock(root / LOCK_NAME)
+
+
+def _format(value):
+    if value is None:
+        return ""
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, np.integer):
+        return str(int(value))
+    return str(value)
+
+
+def _to_float(text):
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _csv_path(path):
+    path = Path(path)
+    return path if path.suffix == ".csv" else RunLayout(path).results
+
+
+def _raw_rows(path):
+    """Complete rows as strings; a last line cut short by a killed writer is dropped."""
+    if not path.is_file():
+        return []
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        missing = [c for c in _REQUIRED if c not in (reader.fieldnames or ())]
+        if missing:
+            raise ConfigError(f"{path} lacks column(s) {', '.join(missing)} (expected a dcm-bench results.csv)")
+        return [r for r in reader if r.get("status") in ("ok", "error") and None not in r]
+
+
+def read_results(path, *, missing_ok=False):
+    """The rows of a ``results.csv``, numeric columns as floats (blank -> NaN) and seeds as ints.
+
+    Parameters
+    ----------
+    path : str or Path
+        A run directory or its ``results.csv``.
+    missing_ok : bool
+        Return no rows for an absent file instead of raising.
+
+    Returns
+    -------
+    rows : list of dict
+        ``ok`` and ``error`` rows; a last line cut short by a killed writer is dropped.
+    """
+    csv_path = _csv_path(path)
+    if not csv_path.is_file():
+        if missing_ok:
+            return []
+        where = csv_path.parent
+        what = "is not a directory" if not where.is_dir() else "has no results.csv"
+        raise ConfigError(f"run_dir: {str(where)!r} {what} (expected a dcm-bench run directory)")
+    rows = []
+    for raw in _raw_rows(csv_path):
+        row = dict(raw)
+        for col in NUMERIC_COLUMNS:
+            if col in row:
+                row[col] = _to_float(row[col])
+        seed = _to_float(row.get("seed"))
+        row["seed"] = int(seed) if math.isfinite(seed) else -1
+        rows.append(row)
+    return rows
+
+
+def ok_rows(rows):
+    """Rows whose status is ``ok`` (failed runs carry no results)."""
+    return [r for r in rows if r.get("status", "ok") == "ok"]
+
+
+def run_key(row):
+    """``(scene, sampler, seed)``: what identifies one run's rows."""
+    return (str(row["scene"]), str(row["sampler"]), int(float(row["seed"])))
+
+
+def check_header(path, text=None):
+    """Refuse a ``results.csv`` written with other columns than :data:`COLUMNS`."""
+    path = Path(path)
+    if text is None:
+        if not path.is_file():
+            return
+        with open(path, encoding="utf-8") as fh:
+            text = fh.readline()
+    if text:
+        header = next(csv.reader(io.StringIO(text.splitlines()[0])))
+        if tuple(header) != COLUMNS:
+            raise ConfigError(f"{path} has other columns than this version writes; use a new output directory")
+
+
+def append_rows(run_dir, rows):
+    """Append one run's rows to ``DIR/results.csv``, replacing older rows of the same runs.
+
+    Holds an exclusive lock on ``DIR/.lock`` while writing and fsyncs before
+    returning, so concurrent writers never interleave and a killed process
+    loses nothing already returned from here.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+    rows : list of dict
+        Keyed by :data:`COLUMNS`.
+    """
+    layout = RunLayout(run_dir)
+    keys = {run_key(r) for r in rows}
+    with locked(layout.root):
+        path = layout.results
+        text = path.read_text(encoding="utf-8") if path.is_file() else ""
+        check_header(path, text)
+        old = _raw_rows(path) if text else []
+        if any(run_key(r) in keys for r in old) or (text and not text.endswith("\n")):
+            keep = [r for r in old if run_key(r) not in keys]
+            buf = io.StringIO()
+            writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(keep)
+            atomic_write_text(path, buf.getvalue())
+            text = buf.getvalue()
+        with open(path, "a", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh, lineterminator="\n")
+            if not text:
+                writer.writerow(COLUMNS)
+            for r in rows:
+                writer.writerow([_format(r.get(c)) for c in COLUMNS])
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def completed_runs(run_dir, checkpoints):
+    """The (scene, sampler, seed) runs whose rows are ``ok`` at every one of ``checkpoints``.
+
+    Returns
+    -------
+    done : set of (str, str, int)
+    """
+    want = {float(p) for p in checkpoints}
+    ok = {}
+    for r in read_results(run_dir, missing_ok=True):
+        try:
+            key, pct = run_key(r), float(r["checkpoint_pct"])
+        except (TypeError, ValueError, KeyError):
+            continue
+        if r["status"] == "ok":
+            ok.setdefault(key, set()).add(pct)
+    return {k for k, pcts in ok.items() if want <= pcts}
+
+
+def update_json(path, update):
+    """Read-modify-write a run directory's JSON file (manifest, references) under the run's lock.
+
+    ``update(current) -> new``; an absent or unreadable file reads as ``{}``.
+    """
+    path = Path(path)
+    with locked(path.parent):
+        try:
+            current = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+        except json.JSONDecodeError:
+            current = {}
+        new = update(current)
+        atomic_write_text(path, json.dumps(new, indent=1, sort_keys=False, default=json_default))
+    return new

@@ -1,0 +1,212 @@
+"""How low the error can go at a pixel budget: a clairvoyant greedy sampler beside DCM, on one reference.
+
+Run: ``python -m studies.clairvoyant [--scene office --scene museum] [--quality default]
+[--checkpoints 4,6,8] [--rounds 200] [--grid 8] [--sampler dcm --sampler painter ...] [--json F]``.
+
+The clairvoyant sampler reads the reference, which no sampler may do, so it
+is a diagnostic and never registered. It starts from the corner grid of
+DCM's regular subdivision (every 8th row and column and the last ones) and
+then, in ``rounds`` equal batches, evaluates the unevaluated pixels where the
+current Delaunay-linear reconstruction is furthest from the reference. It is
+not a proof of a lower bound (a better interpolant on the same pixels could
+do better), but no sampler that only sees what it evaluated can choose its
+pixels better than by the true error, so when DCM's figures sit above the
+paper's and so do the clairvoyant's, the scene at that size is harder than
+the paper's, not DCM worse than Guo's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+__all__ = ["clairvoyant_series", "main"]
+
+_METRICS = ("rel_l1", "rel_l2", "flip")
+
+
+def _corner_grid(shape, step):
+    H, W = shape
+    mask = np.zeros(shape, bool)
+    rows = np.unique(np.r_[np.arange(0, H, step), H - 1])
+    cols = np.unique(np.r_[np.arange(0, W, step), W - 1])
+    mask[np.ix_(rows, cols)] = True
+    return mask
+
+
+def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
+    """Errors of the clairvoyant greedy sampler at each checkpoint.
+
+    Parameters
+    ----------
+    image : (M, N, 3) float32 ndarray
+        The reference work image, read directly.
+    checkpoints : str or sequence of float
+        Percentages of the work-image pixels, in ``(0, 100]``
+        (:func:`bench.run.config.parse_checkpoints`).
+    rounds : int, keyword-only
+        Equal batches from the starting grid to the largest checkpoint; more
+        rounds are greedier (200 and 400 differ by 0.0006 in rel L1 at 6 % on
+        office at default quality).
+    grid : int, keyword-only
+        Spacing of the starting corner grid (DCM's elementary block size).
+    scale : int, keyword-only
+        Filter-down factor from work to output image before scoring.
+
+    Returns
+    -------
+    rows : list of dict
+        One per checkpoint: ``evaluated_pct``, ``n_evaluated`` and the output
+        image's ``rel_l1``, ``rel_l2`` and ``flip`` (the greedy choice follows
+        L1 only, so its FLIP is no bound). A checkpoint below the starting
+        grid is scored on the first ``n`` pixels of the grid in raster order.
+    """
+    from bench.run.config import parse_checkpoints
+    from bench.measure.metrics import compute_metrics
+    from bench.run.runner import output_image
+    from oracle.reconstruct import linear_fill
+
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.float32:
+        raise ValueError(f"image must be an (M, N, 3) float32 array, got shape {img.shape} and dtype {img.dtype}")
+    if not np.isfinite(img).all():
+        raise ValueError("image has non-finite values")
+    if int(rounds) != rounds or rounds < 1:
+        raise ValueError(f"rounds must be a positive integer, got {rounds!r}")
+    if int(grid) != grid or grid < 1:
+        raise ValueError(f"grid must be a positive integer, got {grid!r}")
+    pts = parse_checkpoints(checkpoints)
+    H, W = img.shape[:2]
+    total = H * W
+    target = {p: min(total, max(1, int(round(p / 100 * total)))) for p in pts}
+    ref_out = output_image(img, scale=scale)
+
+    def score(mask, p):
+        r, c = np.nonzero(mask)
+        approx = linear_fill(r, c, img[r, c], (H, W))
+        m = compute_metrics(ref_out, output_image(approx, scale=scale), names=_METRICS)
+        return {"evaluated_pct": p, "n_evaluated": int(r.size), **{k: float(v) for k, v in m.items()}}
+
+    start = _corner_grid((H, W), int(grid))
+    n0 = int(start.sum())
+    out = []
+    for p in pts:
+        if target[p] <= n0:
+            flat = np.flatnonzero(start)[: target[p]]
+            m = np.zeros((H, W), bool)
+            m.ravel()[flat] = True
+            out.append(score(m, p))
+    later = [p for p in pts if target[p] > n0]
+    if not later:
+        return out
+    mask = start.copy()
+    n_max = target[later[-1]]
+    batch = max(1, -(-(n_max - n0) // int(rounds)))
+    n = n0
+    for p in later:
+        while n < target[p]:
+            r, c = np.nonzero(mask)
+            err = np.abs(linear_fill(r, c, img[r, c], (H, W)) - img).sum(axis=-1)
+            err[mask] = -1.0
+            k = int(min(batch, target[p] - n))
+            mask.ravel()[np.argpartition(err.ravel(), -k)[-k:]] = True
+            n += k
+        out.append(score(mask, p))
+    return out
+
+
+def _sampler_series(ref, checkpoints, spec, *, scale, label):
+    """The runner's own scoring of ``spec`` (seed 0) at ``checkpoints``: one dict of metrics each."""
+    from bench.run.runner import run_one
+
+    rows = run_one(ref, spec, 0, checkpoints, scene=label, scale=scale)
+    bad = [r for r in rows if r["status"] != "ok"]
+    if bad:
+        raise RuntimeError(f"{spec} on {label}: {bad[0]['error']}")
+    return [{k: float(r[k]) for k in _METRICS} for r in rows]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", action="append", help="built-in name or .exr/.xml path (repeatable; default office, museum)")
+    ap.add_argument("--quality", default="default")
+    ap.add_argument("--checkpoints", default="4,6,8", help="comma-separated percentages (default 4,6,8)")
+    ap.add_argument("--rounds", type=int, default=200)
+    ap.add_argument("--grid", type=int, default=8, help="spacing of the starting corner grid (default 8, DCM's)")
+    ap.add_argument("--sampler", action="append", help="sampler scored beside it, seed 0 (repeatable; default dcm)")
+    ap.add_argument("--json", help="also write the rows to this JSON file (rewritten after each scene)")
+    args = ap.parse_args(argv)
+    from bench.run.config import parse_checkpoints
+    from bench.run.runner import (
+        atomic_write_text,
+        load_reference,
+        reference_floor,
+        scale_of,
+        scene_source,
+    )
+
+    try:
+        pts = parse_checkpoints(args.checkpoints)
+    except ValueError as e:
+        ap.error(f"--checkpoints: {e}")
+    if args.rounds < 1:
+        ap.error(f"--rounds must be a positive integer, got {args.rounds}")
+    if args.grid < 1:
+        ap.error(f"--grid must be a positive integer, got {args.grid}")
+    from bench.run.registry import make_sampler
+    from oracle.errors import ConfigError
+
+    specs = args.sampler or ["dcm"]
+    for spec in specs:
+        try:
+            make_sampler(spec)
+        except (ConfigError, ValueError) as e:
+            ap.error(f"--sampler: {e}")
+    try:
+        sources = [scene_source(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
+    except (ValueError, OSError) as e:
+        ap.error(str(e))
+    rows = []
+    for src in sources:
+        ref, _ = load_reference(src, progress=True)
+        scale = scale_of(ref)
+        H, W = ref.shape
+        print(f"{src.label} ({H}x{W} work px, output / {scale}): clairvoyant greedy, {args.rounds} rounds ...",
+              file=sys.stderr, flush=True)
+        clair = clairvoyant_series(ref.radiance, pts, rounds=args.rounds, grid=args.grid, scale=scale)
+        series = {}
+        for spec in specs:
+            print(f"{src.label}: {spec} (seed 0) ...", file=sys.stderr, flush=True)
+            series[spec] = _sampler_series(ref, pts, spec, scale=scale, label=src.label)
+        floor = reference_floor(ref, scale=scale, names=_METRICS)
+        fl = "n/a" if floor is None else "/".join(f"{floor[k]:.4f}" for k in _METRICS)
+        print(f"\n{src.label}, {H}x{W}, grid {args.grid}, noise floor (rel L1/L2/FLIP) {fl}")
+        print(f"{'pct':>5}  {'clairvoyant L1/L2/FLIP':>22}" + "".join(f"  {spec + ' L1/L2/FLIP':>22}" for spec in specs)
+              + "".join(f"  {spec} / clairvoyant (L1)" for spec in specs))
+
+        def trio(m):
+            return "/".join(f"{m[k]:.4f}" for k in _METRICS)
+
+        for i, c in enumerate(clair):
+            line = f"{c['evaluated_pct']:5g}  {trio(c):>22}"
+            line += "".join(f"  {trio(series[spec][i]):>22}" for spec in specs)
+            line += "".join(f"  {series[spec][i]['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}" for spec in specs)
+            print(line)
+            row = {"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
+                   "grid": args.grid, **c}
+            for spec in specs:
+                row.update({f"{spec}_{k}": series[spec][i][k] for k in _METRICS})
+            for k in _METRICS:
+                row[f"floor_{k}"] = None if floor is None else floor[k]
+            rows.append(row)
+        if args.json:
+            # after every scene: a long run that is interrupted keeps the scenes it finished
+            atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

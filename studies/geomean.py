@@ -1,0 +1,112 @@
+"""Per scene, a sampler's error against the best of the others at one checkpoint, and the geometric mean of the ratios.
+
+Usage::
+
+    python -m studies.geomean RUN_DIR [RUN_DIR ...] [--target dcm] [--others painter,adaptive,...]
+        [--checkpoint 6] [--split tune|confirm]
+
+Each value is the mean over the seeds of a run. ``--split`` keeps the scenes
+of that half of ``bench/configs/split.toml``. The ratio is ``target /
+min(others)`` per scene and metric, with errors below the reference's noise
+floor (``references.json``) counted as the floor, as ``dcm-bench
+leaderboard`` does: below it no difference can be told from the reference's
+own Monte Carlo error, so two such errors are a tie (ratio 1), not a ratio
+of two noises. ``dcm-bench leaderboard`` divides by the best of all
+samplers, the target included; this divides by the best of the others, so
+a ratio below 1 is a win.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tomllib
+from collections import defaultdict
+from pathlib import Path
+
+from bench.score.leaderboard import read_floors
+from bench.store.results import ok_rows, read_results
+
+SPLIT = Path(__file__).resolve().parents[1] / "configs" / "split.toml"
+OTHERS = ("painter", "adaptive", "stratified", "random")
+METRICS = ("rel_l1", "flip")
+
+
+def split_scenes(half, path=SPLIT):
+    """Scene names (file stems for EXR paths) of ``half`` ('tune' or 'confirm') of the split."""
+    with open(path, "rb") as fh:
+        table = tomllib.load(fh)["matrix"][half]
+    return [Path(s).stem if s.lower().endswith((".exr", ".xml")) else s for s in table["scenes"]]
+
+
+def means(run_dirs, checkpoint):
+    """``{(scene, sampler, metric): seed mean}`` at ``checkpoint`` percent."""
+    acc = defaultdict(list)
+    for d in run_dirs:
+        for r in ok_rows(read_results(d)):
+            if abs(r["checkpoint_pct"] - checkpoint) > 1e-9:
+                continue
+            for m in METRICS:
+                v = r.get(m)
+                if v is not None and math.isfinite(v):
+                    acc[(r["scene"], r["sampler"], m)].append(v)
+    return {k: sum(v) / len(v) for k, v in acc.items()}
+
+
+def floors(run_dirs):
+    """``{(scene, metric): noise floor}`` of the references of the runs (later runs win)."""
+    return {(scene, metric): v for d in run_dirs for scene, fl in read_floors(d).items()
+            for metric, v in fl.items() if v > 0}
+
+
+def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None, use_floor=True):
+    """Rows ``(scene, metric, target value, best other, its value, ratio, floored)`` and ``{metric: geomean}``.
+
+    ``floored``: the floor, where it raised either value (``use_floor``), else 0.
+    """
+    m = means(run_dirs, checkpoint)
+    fl = floors(run_dirs) if use_floor else {}
+    all_scenes = sorted({k[0] for k in m})
+    if scenes is not None:
+        all_scenes = [s for s in scenes if s in all_scenes]
+    rows, logs = [], defaultdict(list)
+    for s in all_scenes:
+        for metric in METRICS:
+            t = m.get((s, target, metric))
+            cand = [(m[(s, o, metric)], o) for o in others if (s, o, metric) in m]
+            if t is None or not cand:
+                continue
+            best, who = min(cand)
+            f = fl.get((s, metric), 0.0)
+            lo = max(best, f)
+            ratio = max(t, f) / lo if lo > 0 else math.inf
+            rows.append((s, metric, t, who, best, ratio, f if min(t, best) < f else 0.0))
+            logs[metric].append(math.log(ratio))
+    geo = {k: math.exp(sum(v) / len(v)) for k, v in logs.items()}
+    return rows, geo
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m studies.geomean", description=__doc__.split("\n")[0])
+    ap.add_argument("runs", nargs="+", metavar="RUN_DIR")
+    ap.add_argument("--target", default="dcm")
+    ap.add_argument("--others", default=",".join(OTHERS))
+    ap.add_argument("--checkpoint", type=float, default=6.0)
+    ap.add_argument("--split", choices=("tune", "confirm"))
+    ap.add_argument("--no-floor", action="store_true", help="plain ratios, ignoring the references' noise floors")
+    a = ap.parse_args(argv)
+    scenes = split_scenes(a.split) if a.split else None
+    rows, geo = table(a.runs, target=a.target, others=tuple(a.others.split(",")), checkpoint=a.checkpoint,
+                      scenes=scenes, use_floor=not a.no_floor)
+    print(f"{'scene':<16} {'metric':<7} {a.target:>10} {'best other':>12} {'value':>10} {'ratio':>7}")
+    for s, metric, t, who, best, ratio, f in rows:
+        note = f"  (noise floor {f:.4g})" if f else ""
+        print(f"{s:<16} {metric:<7} {t:>10.4f} {who:>12} {best:>10.4f} {ratio:>7.3f}{note}")
+    for metric, g in geo.items():
+        wins = sum(1 for r in rows if r[1] == metric and r[5] < 1)
+        n = sum(1 for r in rows if r[1] == metric)
+        print(f"geomean ratio {metric}: {g:.3f}  (lowest on {wins} of {n} scenes)")
+
+
+if __name__ == "__main__":
+    main()
