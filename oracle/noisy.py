@@ -301,7 +301,7 @@ def ci_passes(luminance, *, c_min=2, c_max=None, rel_ci=0.05, eps=1e-4, level=0.
 
     The test at ``c`` passes (Student t, following Painter & Sloan 1989 as
     Guo 1998, Section 5 does): with ``m`` and ``s`` the mean and sample
-    standard deviation (ddof 1) of the first ``c`` pass luminances,
+    standard deviation (ddof 1) of the first ``c`` pass luminances, ::
 
         t_{(1+level)/2, c-1} * s / sqrt(c) <= rel_ci * |m| + eps.
 

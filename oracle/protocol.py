@@ -19,9 +19,7 @@ __all__ = ["Sampler", "Reconstructor", "SamplerError"]
 class Sampler(abc.ABC):
     """Base class of every progressive image-space sampler.
 
-    Life cycle
-    ----------
-    ``sampler = Cls(**params)`` -> ``sampler.bind(oracle, seed=s)`` ->
+    Life cycle: ``sampler = Cls(**params)`` -> ``sampler.bind(oracle, seed=s)`` ->
     repeated ``sampler.step(n)`` with ``sampler.reconstruct()`` at any moment.
 
     A plugin **must** implement
@@ -62,8 +60,10 @@ class Sampler(abc.ABC):
         default is every evaluated pixel (the oracle's mask); it lets a
         ``+reconstructor`` composition rebuild the image from the same set.
 
-    Attributes set by :meth:`bind`
-    ------------------------------
+    The attributes below are set by :meth:`bind`.
+
+    Attributes
+    ----------
     oracle : PixelOracle
         The only source of radiance. Free to call: ``recall`` (values already
         paid for), ``noise`` (their luminance standard error, or None),

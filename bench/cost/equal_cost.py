@@ -555,9 +555,6 @@ def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
         Rows of :func:`run_equal_cost` (or read back from results.csv).
     metric : str
         Lower-is-better metric column.
-
-    Returns
-    -------
     tie_rtol : float
         Relative difference below which the two count as a tie (at budget K a
         fixed-confidence sampler evaluates every pixel: the same image).

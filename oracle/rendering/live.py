@@ -498,7 +498,7 @@ class LiveMitsubaOracle(PixelOracle):
         Levels double: a pixel gets ``c_min * spp`` samples, then ``2 c_min *
         spp``, ... up to ``c_max * spp``, and stops at the first level where,
         over its ``N`` samples with luminance mean ``m`` and standard
-        deviation ``s`` (ddof 1),
+        deviation ``s`` (ddof 1) ::
 
             t_{(1+level)/2, N-1} * s / sqrt(N) <= rel_ci * |m| + eps
 
