@@ -82,6 +82,21 @@ def test_orders_ascending_and_descending(tmp_path):
     assert "stratified=0.021 not < dcm=0.011" in results[1].detail
 
 
+def test_specs_are_parsed_once_when_the_file_is_read_and_match_the_runs_canonical_text(tmp_path):
+    run = make_run(tmp_path / "run")
+    th = write(tmp_path / "t.toml", threshold(" dcm[] ", 6, "rel_l1", max=0.0115)
+               + order(6, "rel_l1", ["dcm[ ]", "stratified", " random"]))
+    loaded = check.load_thresholds(th)
+    assert str(loaded.thresholds[0]["spec"]) == "dcm" and [str(s) for s in loaded.orders[0]["specs"]] == [
+        "dcm", "stratified", "random"]
+    results = check.check_run(run, loaded)
+    assert [r.passed for r in results] == [True, True]
+    assert results[0].measured == pytest.approx(0.011)
+    # --update keeps the spelling of the file.
+    check.update_thresholds(run, th, margin=0.1)
+    assert 'sampler = " dcm[] "' in th.read_text() and '"dcm[ ]", "stratified", " random"' in th.read_text()
+
+
 @pytest.mark.parametrize("entry, message", [
     (threshold("painter", 6, "rel_l1", max=1.0), "samplers measured on office: dcm, random, stratified"),
     (threshold("dcm", 7, "rel_l1", max=1.0), "checkpoints measured: 6, 10"),

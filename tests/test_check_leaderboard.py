@@ -5,6 +5,7 @@ from test_leaderboard import write_run
 
 from bench import cli
 from bench.score.check import check_run, load_thresholds, update_thresholds
+from bench.run.registry import parse_spec
 
 
 def statements(tmp_path, text):
@@ -81,5 +82,6 @@ def test_update_keeps_leaderboard_statements(tmp_path):
     update_thresholds(run, path, margin=0.1)
     th = load_thresholds(path)
     assert len(th.leaderboards) == 3 and th.leaderboards[0] == {
-        "sampler": "dcm", "metric": "rel_l1", "checkpoint": 6.0, "scenes": 3, "min_wins": 2.0}
+        "sampler": "dcm", "spec": parse_spec("dcm"), "metric": "rel_l1", "checkpoint": 6.0, "scenes": 3,
+        "min_wins": 2.0}
     assert th.thresholds[0]["max"] == pytest.approx(0.116)

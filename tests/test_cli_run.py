@@ -101,7 +101,7 @@ def test_relative_scene_paths_resolve_against_the_config_file(tmp_path, tiny_exr
 def test_embedded_default_matrix():
     m = config.get_matrix()
     assert m.name == "default" and m.quality == "default"
-    assert set(m.samplers) == {"dcm", "painter", "adaptive", "stratified", "random"}
+    assert {str(s) for s in m.samplers} == {"dcm", "painter", "adaptive", "stratified", "random"}
     assert 6.0 in m.checkpoints and all(0 < c <= 100 for c in m.checkpoints)
     ci = config.get_matrix("ci", path=resources.files("bench").joinpath("configs/ci.toml"))
     assert ci.quality == "ci" and ci.checkpoints == (2.0, 6.0, 10.0)

@@ -119,7 +119,7 @@ def test_relocation_needs_a_noisy_oracle(name, scene_like):
 @pytest.mark.parametrize("bad", [0, -1, 1.5, "high", True])
 def test_bad_confidence_values_are_rejected_when_the_sampler_is_built(name, bad):
     with pytest.raises(SamplerError, match=rf"{name}: parameter confidence must be an integer >= 1 or 'auto'"):
-        registry.make_sampler(registry.Spec(name, (("confidence", bad),)))
+        registry.make_sampler(registry.SamplerSpec(name, (("confidence", bad),)))
 
 
 def test_relocation_keeps_the_pixel_schedule_of_a_converged_run(scene_like):

@@ -166,7 +166,7 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
     before_s = 0.0
     for k in range(max(1, int(tries))):
         params["threshold"] = threshold
-        result = _adaptive_run(registry.Spec("adaptive-spp", tuple(params.items())).text, mscene, sensor, integrator,
+        result = _adaptive_run(registry.SamplerSpec("adaptive-spp", tuple(params.items())).text, mscene, sensor, integrator,
                                full_out, target, unit_spp=unit_spp, seed=seed, scale=scale, lines=lines, say=say)
         result.update(adaptive_threshold=threshold, adaptive_tries=k + 1, adaptive_tries_s=before_s)
         if result["adaptive_reached"] or result["adaptive_mean_spp"] >= params["max_passes"] * unit_spp:

@@ -10,6 +10,8 @@ A config file holds one or more matrices::
     quality = "default"                 # ci | default | paper
     jobs = 1                            # optional: worker processes
 
+Sampler entries become :class:`~bench.run.registry.SamplerSpec` objects
+here, and checkpoints a tuple of floats: the runner takes them as they are.
 Scene entries are resolved by :func:`bench.run.suites.resolve_scenes` (built-in
 names, ``.xml``/``.exr`` files, directories, globs), relative to the config
 file's folder, and labelled from their relative paths. The
@@ -25,6 +27,8 @@ from importlib import resources
 from pathlib import Path
 
 from oracle.errors import ConfigError
+
+from bench.run.registry import SamplerSpec, parse_specs
 
 try:
     import tomllib
@@ -54,7 +58,12 @@ MATRIX_KEYS = ("scenes", "samplers", "checkpoints", "seeds", "quality", "jobs")
 
 @dataclasses.dataclass(frozen=True)
 class Matrix:
-    """One benchmark matrix: every scene x sampler spec x seed, scored at every checkpoint."""
+    """One benchmark matrix: every scene x sampler spec x seed, scored at every checkpoint.
+
+    ``samplers`` is a tuple of :class:`~bench.run.registry.SamplerSpec`,
+    ``checkpoints`` a sorted tuple of floats and ``seeds`` a tuple of ints,
+    each parsed once when the matrix is built.
+    """
 
     name: str
     scenes: tuple
@@ -69,12 +78,17 @@ class Matrix:
     scene_entries: tuple = ()
 
     def replace(self, **overrides):
-        """A copy with the given fields replaced, validated; ``None`` values are ignored."""
+        """A copy with the given fields replaced, validated; ``None`` values are ignored.
+
+        Values may be text, as on the command line (``checkpoints="1,2,6"``,
+        ``samplers=["dcm[tc=0.1]"]``): they are parsed here.
+        """
         given = {k: v for k, v in overrides.items() if v is not None}
         unknown = sorted(set(given) - set(MATRIX_KEYS))
         if unknown:
             raise ConfigError(f"unknown matrix field(s) {', '.join(unknown)}; valid fields: {', '.join(MATRIX_KEYS)}")
-        fields = dataclasses.asdict(self)
+        # Not dataclasses.asdict: it would turn the SamplerSpec objects into dicts.
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if "scenes" in given:  # new entries (``--scene``) are resolved from the current directory
             fields.update(scene_labels=(), scene_entries=(), base=None)
         fields.update(given)
@@ -147,6 +161,15 @@ def _str_list(name, value):
     return tuple(dict.fromkeys(v.strip() for v in value))
 
 
+def _spec_list(value):
+    if isinstance(value, (str, SamplerSpec)):
+        value = [value]
+    if (not isinstance(value, (list, tuple)) or not value
+            or not all(isinstance(v, SamplerSpec) or (isinstance(v, str) and v.strip()) for v in value)):
+        raise ConfigError(f"samplers: expected a non-empty list of strings, got {value!r}")
+    return parse_specs(value)
+
+
 def _validated(fields):
     from oracle.rendering.scenes import QUALITY
 
@@ -168,7 +191,7 @@ def _validated(fields):
     return Matrix(
         name=str(fields["name"]),
         scenes=scenes,
-        samplers=_str_list("samplers", fields["samplers"]),
+        samplers=_spec_list(fields["samplers"]),
         checkpoints=parse_checkpoints(fields["checkpoints"]),
         seeds=parse_seeds(fields["seeds"]),
         quality=quality,

@@ -1,4 +1,4 @@
-"""Find samplers and reconstructors by name, parse specs like ``dcm[tc=0.1]+fsr``, and build them.
+"""Find samplers and reconstructors by name, parse specs like ``dcm[tc=0.1]+fsr`` into :class:`SamplerSpec`, build them.
 
 Plugins are discovered through the entry-point groups ``dcm_bench.samplers``
 and ``dcm_bench.reconstructors``, so a third-party distribution adds a
@@ -15,6 +15,7 @@ import functools
 import re
 from importlib import metadata
 
+from oracle.errors import ConfigError
 from oracle.params import validate
 from oracle.protocol import Reconstructor, Sampler, SamplerError
 
@@ -22,11 +23,12 @@ __all__ = [
     "SAMPLER_GROUP",
     "RECONSTRUCTOR_GROUP",
     "PAPER_SAMPLERS",
-    "Spec",
+    "SamplerSpec",
     "sampler_names",
     "reconstructor_names",
     "list_specs",
     "parse_spec",
+    "parse_specs",
     "make_sampler",
     "make_reconstructor",
     "ComposedSampler",
@@ -88,7 +90,8 @@ def _format_value(v):
 def _parse_part(text, spec):
     m = _PART.match(text)
     if not m:
-        raise SamplerError(f"cannot parse sampler spec {spec!r}: expected NAME or NAME[key=value,...]")
+        raise SamplerError(f"cannot parse sampler spec {spec!r}: expected NAME, NAME[key=value,...] or "
+                           f"NAME[...]+RECONSTRUCTOR[...]; valid samplers: {', '.join(sampler_names())}")
     name, body = m.group(1), m.group(2)
     params = {}
     if body is not None and body.strip():
@@ -100,75 +103,176 @@ def _parse_part(text, spec):
     return name, params
 
 
-@dataclasses.dataclass(frozen=True)
-class Spec:
-    """A parsed sampler spec: ``sampler[params]`` optionally ``+reconstructor[params]``."""
+def _format_part(name, params):
+    if not params:
+        return name
+    return name + "[" + ",".join(f"{k}={_format_value(v)}" for k, v in params) + "]"
+
+
+def _pairs(what, params):
+    """``params`` (a dict or ``(key, value)`` pairs) as a tuple of pairs, in the order given."""
+    items = params.items() if isinstance(params, dict) else params
+    try:
+        pairs = tuple((k, v) for k, v in items)
+    except (TypeError, ValueError):
+        raise SamplerError(f"{what}: parameters must be a dict or (key, value) pairs, got {params!r}") from None
+    if not all(isinstance(k, str) for k, _ in pairs):
+        raise SamplerError(f"{what}: parameter names must be strings, got {params!r}")
+    if len({k for k, _ in pairs}) != len(pairs):
+        raise SamplerError(f"{what}: a parameter is given twice in {params!r}")
+    return pairs
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SamplerSpec:
+    """A validated sampler spec: ``sampler[params]``, optionally ``+reconstructor[params]``.
+
+    Text becomes a spec once, at a boundary (the command line, a TOML
+    config, a ``results.csv`` read back), through :func:`parse_spec`; the
+    runner, the cluster, ``check`` and ``timing`` pass the object on.
+    Building one checks the names against the registry and the parameters
+    against the plugin's declared ``params``, so a spec that exists is valid.
+    It is hashable and picklable (it crosses to process pools and Dask
+    workers); two specs are equal when their canonical texts are, as their
+    ``results.csv`` rows are the same rows.
+
+    Parameters
+    ----------
+    sampler : str
+        Registered sampler name.
+    params : tuple of (str, object) pairs or dict, optional
+        Its parameters, in the order written (the order is kept in the text).
+    reconstructor : str, optional
+        Registered reconstructor name (``+fsr``).
+    recon_params : tuple of (str, object) pairs or dict, optional
+
+    Notes
+    -----
+    The stages of a spec are :meth:`parts`, in the order the text writes
+    them. A later stage (a ``+denoiser``) would be one more optional
+    name/params pair here, one more entry of :meth:`parts` and one more
+    group that :func:`parse_spec` looks a ``+NAME`` up in.
+    """
 
     sampler: str
     params: tuple = ()
     reconstructor: str | None = None
     recon_params: tuple = ()
 
-    @property
+    def __post_init__(self):
+        if not isinstance(self.sampler, str) or not self.sampler:
+            raise SamplerError(f"sampler spec: expected a sampler name, got {self.sampler!r}")
+        object.__setattr__(self, "params", _pairs(self.sampler, self.params))
+        object.__setattr__(self, "recon_params", _pairs(self.reconstructor or self.sampler, self.recon_params))
+        if self.reconstructor is None and self.recon_params:
+            raise SamplerError(f"{self.sampler}: reconstructor parameters given without a reconstructor")
+        for group, name, params in self.parts():
+            _check_params(_registered(group, name), name, dict(params))
+
+    def parts(self):
+        """``(entry-point group, name, params)`` of each stage, in the order the text writes them."""
+        out = [(SAMPLER_GROUP, self.sampler, self.params)]
+        if self.reconstructor is not None:
+            out.append((RECONSTRUCTOR_GROUP, self.reconstructor, self.recon_params))
+        return tuple(out)
+
+    @functools.cached_property
     def text(self):
-        """Canonical spelling, used as the ``sampler`` column of results."""
-
-        def fmt(name, params):
-            if not params:
-                return name
-            return name + "[" + ",".join(f"{k}={_format_value(v)}" for k, v in params) + "]"
-
-        s = fmt(self.sampler, self.params)
-        if self.reconstructor:
-            s += "+" + fmt(self.reconstructor, self.recon_params)
-        return s
+        """Canonical spelling, the ``sampler`` column of ``results.csv`` (also ``str(spec)``)."""
+        return "+".join(_format_part(name, params) for _, name, params in self.parts())
 
     def __str__(self):
         return self.text
 
+    def __eq__(self, other):
+        if not isinstance(other, SamplerSpec):
+            return NotImplemented
+        return self.text == other.text
+
+    def __hash__(self):
+        return hash(self.text)
+
+
+#: What a ``+NAME`` after the sampler may name, in order, and the fields it fills
+#: (a denoiser group would follow the reconstructors).
+_FOLLOWING = ((RECONSTRUCTOR_GROUP, "reconstructor", "recon_params"),)
+
 
 def parse_spec(spec):
-    """Parse and validate a sampler spec.
+    """Parse and validate a sampler spec: the one place where spec text becomes a :class:`SamplerSpec`.
 
     Parameters
     ----------
-    spec : str or Spec
+    spec : str or SamplerSpec
         For example ``"dcm"``, ``"dcm[tc=0.1,lazy=false]"``, ``"stratified+fsr"``.
+        A :class:`SamplerSpec` is returned as it is.
 
     Returns
     -------
-    Spec
+    SamplerSpec
 
     Raises
     ------
     SamplerError
-        Unknown sampler, reconstructor or parameter; the message lists the valid ones.
+        Unparsable text, or an unknown sampler, reconstructor or parameter;
+        the one-line message lists the valid ones.
     """
-    if isinstance(spec, Spec):
+    if isinstance(spec, SamplerSpec):
         return spec
     if not isinstance(spec, str) or not spec.strip():
-        raise SamplerError(f"sampler spec must be a non-empty string, got {spec!r}")
-    parts = spec.split("+")
-    if len(parts) > 2:
-        raise SamplerError(f"sampler spec {spec!r} has more than one '+reconstructor'")
-    name, params = _parse_part(parts[0], spec)
-    if name not in _entry_points(SAMPLER_GROUP):
-        raise SamplerError(f"unknown sampler {name!r}; valid samplers: {', '.join(sampler_names())}")
-    cls = _load(SAMPLER_GROUP, name)
-    _check_params(cls, name, params)
-    rname, rparams = None, {}
-    if len(parts) == 2:
-        rname, rparams = _parse_part(parts[1], spec)
-        if rname not in _entry_points(RECONSTRUCTOR_GROUP):
-            raise SamplerError(
-                f"unknown reconstructor {rname!r}; valid reconstructors: {', '.join(reconstructor_names())}"
-            )
-        _check_params(_load(RECONSTRUCTOR_GROUP, rname), rname, rparams)
-    return Spec(name, tuple(params.items()), rname, tuple(rparams.items()))
+        raise SamplerError(f"sampler spec must be a non-empty string, got {spec!r}; "
+                           f"valid samplers: {', '.join(sampler_names())}")
+    first, *rest = spec.split("+")
+    if len(rest) > len(_FOLLOWING):
+        raise SamplerError(f"sampler spec {spec!r} has more than one '+reconstructor'; "
+                           f"valid reconstructors: {', '.join(reconstructor_names())}")
+    name, params = _parse_part(first, spec)
+    _registered(SAMPLER_GROUP, name)
+    stages = {}
+    for (group, name_field, params_field), text in zip(_FOLLOWING, rest):
+        rname, rparams = _parse_part(text, spec)
+        _registered(group, rname)
+        stages[name_field], stages[params_field] = rname, tuple(rparams.items())
+    return SamplerSpec(name, tuple(params.items()), **stages)
+
+
+def parse_specs(samplers):
+    """Sampler specs, each parsed by :func:`parse_spec`, in order, without repeats.
+
+    Parameters
+    ----------
+    samplers : str, SamplerSpec or sequence of them
+
+    Returns
+    -------
+    specs : tuple of SamplerSpec
+
+    Raises
+    ------
+    ConfigError
+        No spec at all.
+    SamplerError
+        A spec :func:`parse_spec` refuses.
+    """
+    if isinstance(samplers, (str, SamplerSpec)):
+        samplers = [samplers]
+    specs = tuple(dict.fromkeys(parse_spec(s) for s in samplers))
+    if not specs:
+        raise ConfigError("samplers: expected at least one sampler spec")
+    return specs
 
 
 def _check_params(cls, name, params):
     validate(name, cls.params, params)
+
+
+def _registered(group, name):
+    """The plugin class registered as ``name`` in ``group``; an unknown name lists the valid ones."""
+    if name not in _entry_points(group):
+        kind, names = (("sampler", sampler_names()) if group == SAMPLER_GROUP
+                       else ("reconstructor", reconstructor_names()))
+        raise SamplerError(f"unknown {kind} {name!r}; valid {kind}s: {', '.join(names)}")
+    return _load(group, name)
 
 
 @functools.lru_cache(maxsize=None)
@@ -185,21 +289,31 @@ def _load(group, name):
 
 def make_reconstructor(name, **params):
     """Build a registered reconstructor."""
-    if name not in _entry_points(RECONSTRUCTOR_GROUP):
-        raise SamplerError(f"unknown reconstructor {name!r}; valid reconstructors: {', '.join(reconstructor_names())}")
-    return _load(RECONSTRUCTOR_GROUP, name)(**params)
+    return _registered(RECONSTRUCTOR_GROUP, name)(**params)
 
 
 def make_sampler(spec):
-    """Build an unbound sampler from a spec string (see :func:`parse_spec`)."""
+    """Build an unbound sampler (composed with its reconstructor, if the spec has one).
+
+    Parameters
+    ----------
+    spec : SamplerSpec or str
+        The spec; text is parsed by :func:`parse_spec` here, for scripts and
+        tests (the runner passes specs it parsed at its boundary).
+
+    Returns
+    -------
+    Sampler
+        With ``sampler.spec`` set to the :class:`SamplerSpec`.
+    """
     spec = parse_spec(spec)
     sampler = _load(SAMPLER_GROUP, spec.sampler)(**dict(spec.params))
-    sampler.spec = spec.text
+    sampler.spec = spec
     if spec.reconstructor is None:
         return sampler
     recon = make_reconstructor(spec.reconstructor, **dict(spec.recon_params))
     composed = ComposedSampler(sampler, recon)
-    composed.spec = spec.text
+    composed.spec = spec
     return composed
 
 

@@ -28,7 +28,10 @@ of the run (wins shared on ties, mean rank, geometric mean of the error
 ratio to each scene's best).
 
 Values are compared with the mean over the run's ``ok`` rows. A threshold or
-order naming anything the run never measured is an error, not a pass.
+order naming anything the run never measured is an error, not a pass. The
+sampler specs a file names are parsed once, when it is read (``spec`` beside
+``sampler`` in each entry), so ``dcm[tc=0.10]`` finds the run's ``dcm[tc=0.1]``
+rows; the file is rewritten with the text it was written with.
 
 ``--update`` (:func:`update_thresholds`) scales each measured *error* by
 ``1 + margin``: ``max = m (1 + margin)`` for error metrics, ``min = m - 20
@@ -48,6 +51,7 @@ from pathlib import Path
 from oracle.errors import ConfigError
 
 from bench.run.config import tomllib
+from bench.run.registry import parse_spec
 from bench.store.layout import RunLayout
 from bench.measure.metrics import HIGHER_IS_BETTER, METRIC_COLUMNS
 from bench.store.results import ok_rows, read_results
@@ -156,7 +160,7 @@ def load_thresholds(path):
         _check_keys(where, t, _THRESHOLD_KEYS, ("scene", "sampler", "checkpoint", "metric"))
         if "max" not in t and "min" not in t:
             _fail(where, "needs max and/or min")
-        entry = {"scene": str(t["scene"]), "sampler": str(t["sampler"]),
+        entry = {"scene": str(t["scene"]), "sampler": str(t["sampler"]), "spec": _spec_of(t["sampler"]),
                  "checkpoint": _number(where, "checkpoint", t["checkpoint"]), "metric": _metric(where, t["metric"])}
         for key in ("max", "min"):
             if key in t:
@@ -172,7 +176,8 @@ def load_thresholds(path):
         if direction not in ("ascending", "descending"):
             _fail(where, f"direction must be 'ascending' or 'descending', got {direction!r}")
         orders.append({"scene": str(o["scene"]), "checkpoint": _number(where, "checkpoint", o["checkpoint"]),
-                       "metric": _metric(where, o["metric"]), "samplers": list(samplers), "direction": direction})
+                       "metric": _metric(where, o["metric"]), "samplers": list(samplers),
+                       "specs": [_spec_of(s) for s in samplers], "direction": direction})
     leaderboards = [_leaderboard_entry(f"{path}: leaderboard {i + 1}", e)
                     for i, e in enumerate(data.get("leaderboard", []))]
     if not thresholds and not orders and not leaderboards:
@@ -185,7 +190,7 @@ def _leaderboard_entry(where, e):
     bounds = {k: _number(where, k, e[k]) for k in _LEADERBOARD_BOUNDS if k in e}
     if not bounds:
         _fail(where, f"needs at least one of {', '.join(_LEADERBOARD_BOUNDS)}")
-    entry = {"sampler": str(e["sampler"]), "metric": _metric(where, e["metric"]),
+    entry = {"sampler": str(e["sampler"]), "spec": _spec_of(e["sampler"]), "metric": _metric(where, e["metric"]),
              "checkpoint": _number(where, "checkpoint", e["checkpoint"]), **bounds}
     if "scenes" in e:
         n = e["scenes"]
@@ -236,31 +241,33 @@ def measured_values(run_dir):
     return values, {k: e for k, e in errors.items() if k not in measured_keys}
 
 
-def _canonical(sampler):
+def _spec_of(sampler):
+    """The :class:`~bench.run.registry.SamplerSpec` a thresholds file names, or None if it does not parse."""
     try:
-        from bench.run.registry import parse_spec
-
-        return parse_spec(sampler).text
+        return parse_spec(sampler)
     except Exception:  # an unavailable plugin still matches by its literal text
-        return sampler
+        return None
 
 
-def _lookup(values, errors, scene, sampler, checkpoint, metric, where):
-    key = (scene, sampler, checkpoint, metric)
-    if key in values:
-        return values[key], None
-    alt = (scene, _canonical(sampler), checkpoint, metric)
-    if alt in values:
-        return values[alt], None
-    for s in (sampler, alt[1]):
+def _names(sampler, spec):
+    """What a run's ``sampler`` column may hold for an entry: its text as written, then its canonical text."""
+    return (sampler,) if spec is None or str(spec) == sampler else (sampler, str(spec))
+
+
+def _lookup(values, errors, scene, sampler, spec, checkpoint, metric, where):
+    names = _names(sampler, spec)
+    for s in names:
+        if (scene, s, checkpoint, metric) in values:
+            return values[(scene, s, checkpoint, metric)], None
+    for s in names:
         if (scene, s, checkpoint) in errors:
             return None, errors[(scene, s, checkpoint)]
     scenes = sorted({k[0] for k in values} | {k[0] for k in errors})
     samplers = sorted({k[1] for k in values if k[0] == scene})
-    cps = sorted({k[2] for k in values if k[0] == scene and k[1] in (sampler, alt[1])})
+    cps = sorted({k[2] for k in values if k[0] == scene and k[1] in names})
     if scene not in scenes:
         hint = f"measured scenes: {', '.join(scenes)}"
-    elif alt[1] not in samplers and sampler not in samplers:
+    elif not set(names) & set(samplers):
         hint = f"samplers measured on {scene}: {', '.join(samplers)}"
     elif checkpoint not in cps:
         hint = f"checkpoints measured: {', '.join(f'{c:g}' for c in cps)}"
@@ -292,7 +299,8 @@ def check_run(run_dir, thresholds):
     results = []
     for i, t in enumerate(th.thresholds):
         where = f"threshold {i + 1}"
-        v, err = _lookup(values, errors, t["scene"], t["sampler"], t["checkpoint"], t["metric"], where)
+        v, err = _lookup(values, errors, t["scene"], t["sampler"], t.get("spec"), t["checkpoint"], t["metric"],
+                         where)
         for kind in ("max", "min"):
             if kind not in t:
                 continue
@@ -309,8 +317,8 @@ def check_run(run_dir, thresholds):
     for i, o in enumerate(th.orders):
         where = f"order {i + 1}"
         vals, errs = [], []
-        for s in o["samplers"]:
-            v, err = _lookup(values, errors, o["scene"], s, o["checkpoint"], o["metric"], where)
+        for s, spec in zip(o["samplers"], o.get("specs") or [None] * len(o["samplers"])):
+            v, err = _lookup(values, errors, o["scene"], s, spec, o["checkpoint"], o["metric"], where)
             vals.append(v)
             if err is not None:
                 errs.append(f"{s}: {err}")
@@ -349,7 +357,7 @@ def _check_leaderboard(rows, floors, e, where):
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     by_sampler = {t.sampler: t for t in board}
-    t = by_sampler.get(e["sampler"]) or by_sampler.get(_canonical(e["sampler"]))
+    t = next((by_sampler[s] for s in _names(e["sampler"], e.get("spec")) if s in by_sampler), None)
     if t is None:
         raise ConfigError(f"{where} names sampler {e['sampler']!r}, which the run never ranked on "
                           f"{e['metric']} at {e['checkpoint']:g}% (ranked: {', '.join(by_sampler)})")
@@ -501,7 +509,7 @@ def update_thresholds(run_dir, path, *, margin=0.1, metrics=("rel_l1", "rel_l2")
                          for s, p, c in combos for m in metrics], [], path, "")
     changes = []
     for i, t in enumerate(th.thresholds):
-        v, err = _lookup(values, errors, t["scene"], t["sampler"], t["checkpoint"], t["metric"],
+        v, err = _lookup(values, errors, t["scene"], t["sampler"], t.get("spec"), t["checkpoint"], t["metric"],
                          f"threshold {i + 1}")
         label = f"{t['scene']} {t['sampler']} {t['checkpoint']:g}% {t['metric']}"
         if err is not None:

@@ -4,7 +4,7 @@ Columns (:data:`COLUMNS`, a stable contract):
 
 =================  ===========================================================
 scene              scene label (built-in name, or the file's stem)
-sampler            canonical spec text (``Spec.text``), e.g. ``dcm[tc=0.1]``
+sampler            canonical spec text (``str(SamplerSpec)``), e.g. ``dcm[tc=0.1]``
 params             JSON of the spec's parameters; reconstructor ones under
                    ``"+NAME"``
 seed               sampler seed
