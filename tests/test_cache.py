@@ -94,12 +94,13 @@ def test_scene_names_are_sanitised_for_file_names(tmp_path):
     assert js.suffix == ".json"
 
 
-def test_unreadable_cache_entry_is_produced_again(tmp_path):
+def test_unreadable_cache_entry_is_produced_again(tmp_path, capsys):
     produce = Counting()
     _, path = cached_reference(KEY, produce, cache_dir=tmp_path)
     path.write_bytes(b"garbage")
-    with pytest.warns(UserWarning, match="unreadable cache entry"):
-        ref, again = cached_reference(KEY, produce, cache_dir=tmp_path)
+    ref, again = cached_reference(KEY, produce, cache_dir=tmp_path)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("dcm-bench: ignoring unreadable cache entry"), err
     assert produce.calls == 2 and again == path
     np.testing.assert_array_equal(ref.radiance, make_ref().radiance)
 

@@ -37,18 +37,20 @@ import io
 import json
 import math
 import os
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from oracle.errors import ConfigError
+from oracle.errors import ConfigError, DcmBenchError
 from oracle.io.files import atomic_write_text, file_lock, json_default
 
-from bench.store.layout import RunLayout
+from bench.store.layout import RunLayout, slug
 from bench.measure.metrics import METRIC_COLUMNS
 
-__all__ = ["COLUMNS", "NUMERIC_COLUMNS", "LOCK_NAME", "read_results", "ok_rows", "run_key",
-           "append_rows", "completed_runs", "locked", "update_json"]
+__all__ = ["COLUMNS", "NUMERIC_COLUMNS", "LOCK_NAME", "RowsNotWritten", "read_results", "ok_rows", "run_key",
+           "append_rows", "keep_rows", "check_outputs", "completed_runs", "locked", "update_json"]
 
 COLUMNS = (
     "scene", "sampler", "params", "seed", "checkpoint_pct", "evaluated_pct", "n_evaluated", "n_requests",
@@ -61,6 +63,17 @@ NUMERIC_COLUMNS = (
 _REQUIRED = ("scene", "sampler", "seed", "checkpoint_pct", "status")
 # Serialises writers of one run directory (two ``dcm-bench run -o DIR`` at once).
 LOCK_NAME = ".lock"
+
+
+class RowsNotWritten(DcmBenchError):
+    """``results.csv`` could not take a run's rows (read-only, disk full); the message says where they are kept.
+
+    ``kept`` is the file holding them (``None`` when they went to stderr).
+    """
+
+    def __init__(self, message, kept=None):
+        super().__init__(message)
+        self.kept = kept
 
 
 def locked(root):
@@ -174,22 +187,40 @@ def append_rows(run_dir, rows):
     run_dir : str or Path
     rows : list of dict
         Keyed by :data:`COLUMNS`.
+
+    Raises
+    ------
+    RowsNotWritten
+        The file could not be written (read-only, disk full): ``results.csv``
+        is left as it was and the rows are kept in another file
+        (:func:`keep_rows`), which the message names.
     """
     layout = RunLayout(run_dir)
     keys = {run_key(r) for r in rows}
-    with locked(layout.root):
-        path = layout.results
-        text = path.read_text(encoding="utf-8") if path.is_file() else ""
-        check_header(path, text)
-        old = _raw_rows(path) if text else []
-        if any(run_key(r) in keys for r in old) or (text and not text.endswith("\n")):
-            keep = [r for r in old if run_key(r) not in keys]
-            buf = io.StringIO()
-            writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-            writer.writeheader()
-            writer.writerows(keep)
-            atomic_write_text(path, buf.getvalue())
-            text = buf.getvalue()
+    try:
+        with locked(layout.root):
+            _append_locked(layout.results, rows, keys)
+    except OSError as exc:
+        kept = keep_rows(rows, layout.root)
+        where = f"kept in {kept}" if kept is not None else "printed above"
+        raise RowsNotWritten(f"could not write {layout.results} ({exc.strerror or exc}); the {len(rows)} rows "
+                             f"of this run are {where}; the runs before it are in results.csv", kept) from None
+
+
+def _append_locked(path, rows, keys):
+    text = path.read_text(encoding="utf-8") if path.is_file() else ""
+    check_header(path, text)
+    old = _raw_rows(path) if text else []
+    if any(run_key(r) in keys for r in old) or (text and not text.endswith("\n")):
+        keep = [r for r in old if run_key(r) not in keys]
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(keep)
+        atomic_write_text(path, buf.getvalue())
+        text = buf.getvalue()
+    size = len(text.encode("utf-8"))
+    try:
         with open(path, "a", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh, lineterminator="\n")
             if not text:
@@ -198,6 +229,98 @@ def append_rows(run_dir, rows):
                 writer.writerow([_format(r.get(c)) for c in COLUMNS])
             fh.flush()
             os.fsync(fh.fileno())
+    except OSError:
+        # A disk that filled half-way: cut the file back, so no row is both here and in the kept file.
+        try:
+            if path.is_file() and path.stat().st_size > size:
+                os.truncate(path, size)
+        except OSError:
+            pass
+        raise
+
+
+def _rows_text(rows):
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    for r in rows:
+        writer.writerow([_format(r.get(c)) for c in COLUMNS])
+    return buf.getvalue()
+
+
+def keep_rows(rows, run_dir):
+    """Save rows that ``results.csv`` refused in a CSV of the same columns elsewhere; return its path.
+
+    Tried in order: the system's temporary directory, then the home directory
+    (another file system than a full disk, most often); if neither can be
+    written, the CSV goes to stderr and ``None`` is returned.
+    """
+    text = _rows_text(rows)
+    name = f"dcm-bench-unsaved-{slug(Path(run_dir).resolve().name)}-"
+    for where in (tempfile.gettempdir(), Path.home()):
+        try:
+            fd, path = tempfile.mkstemp(prefix=name, suffix=".csv", dir=where)
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+            return Path(path)
+        except OSError:
+            continue
+    sys.stderr.write(text)
+    sys.stderr.flush()
+    return None
+
+
+def _probe_dir(path):
+    """Why a file cannot be created in existing directory ``path`` (None when it can)."""
+    try:
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-test.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def check_outputs(run_dir, scenes=()):
+    """Refuse a run directory the run could not write to the end, before any work starts.
+
+    Checks that ``run_dir`` (created if missing) and the ``artifacts/``,
+    ``artifacts/SCENE/`` and ``plots/`` folders in it take new files, and that
+    every file a run rewrites or appends to (``results.csv``, the lock,
+    ``manifest.json``, ``references.json``, ``report.html``) can be opened for
+    writing where it exists already. Nothing in the directory is changed.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+    scenes : sequence of str, optional
+        Labels of the run's scenes.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first path that cannot be written and why.
+    """
+    layout = RunLayout(run_dir)
+    dirs = [layout.root, layout.root / "artifacts", *(layout.scene_dir(s) for s in scenes), layout.plots]
+    for d in dirs:
+        if d.exists() and not d.is_dir():
+            raise ConfigError(f"output path {str(d)!r} is a file, not a directory")
+        if d.is_dir():
+            why = _probe_dir(d)
+            if why is not None:
+                raise ConfigError(f"output directory {str(d)!r} is not writable: {why}")
+    for f in (layout.results, layout.root / LOCK_NAME, layout.manifest, layout.references, layout.report):
+        if f.is_dir():
+            raise ConfigError(f"output file {str(f)!r} is a directory")
+        if f.exists():
+            try:
+                with open(f, "ab"):
+                    pass
+            except OSError as exc:
+                raise ConfigError(f"output file {str(f)!r} is not writable: {exc.strerror or exc}") from None
 
 
 def completed_runs(run_dir, checkpoints):
