@@ -220,6 +220,8 @@ def load_config(path=None):
         where = DEFAULT_CONFIG
     else:
         p = Path(path)
+        if p.is_dir():
+            raise ConfigError(f"config file {str(p)!r} is a directory, not a .toml file")
         if not p.is_file():
             raise ConfigError(f"config file {str(p)!r} does not exist")
         text = p.read_text(encoding="utf-8")

@@ -144,6 +144,8 @@ def load_thresholds(path):
     Thresholds
     """
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"thresholds file {str(path)!r} is a directory, not a .toml file")
     if not path.is_file():
         raise ConfigError(f"thresholds file {str(path)!r} does not exist")
     text = path.read_text(encoding="utf-8")
