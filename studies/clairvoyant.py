@@ -66,7 +66,7 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
     """
     from bench.run.config import parse_checkpoints
     from bench.measure.metrics import compute_metrics
-    from bench.run.runner import output_image
+    from bench.run.sources import output_image
     from oracle.reconstruct import linear_fill
 
     img = np.asarray(image)
@@ -140,13 +140,8 @@ def main(argv=None):
     ap.add_argument("--json", help="also write the rows to this JSON file (rewritten after each scene)")
     args = ap.parse_args(argv)
     from bench.run.config import parse_checkpoints
-    from bench.run.runner import (
-        atomic_write_text,
-        load_reference,
-        reference_floor,
-        scale_of,
-        scene_source,
-    )
+    from bench.run.sources import load_reference, reference_floor, scale_of, scene_source
+    from oracle.io.files import atomic_write_text
 
     try:
         pts = parse_checkpoints(args.checkpoints)

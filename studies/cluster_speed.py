@@ -71,7 +71,7 @@ def bench_render(client, workers, *, scene, quality, spp, tile):
           f"{n_tiles} tiles of {tile[0]}x{tile[1]} plus one ids/lines task")
     _report("render", local_s, cluster_s, compute_s, n, workers)
     from bench.measure.metrics import rel_l1
-    from bench.run.runner import output_image, reference_floor
+    from bench.run.sources import output_image, reference_floor
 
     fa = reference_floor(local, scale=3)["rel_l1"]
     fb = reference_floor(tiled, scale=3)["rel_l1"]
@@ -83,11 +83,11 @@ def bench_render(client, workers, *, scene, quality, spp, tile):
 def bench_sweep(client, workers, *, scenes, quality, seeds, samplers):
     from distributed import get_task_stream
 
-    from bench.run import runner
+    from bench.run import runner, sources
     from bench.store.results import read_results
 
     for s in scenes:  # outside the timing: both sides read the same cached reference
-        runner.load_reference(runner.scene_source(s, quality=quality), progress=True)
+        sources.load_reference(sources.scene_source(s, quality=quality), progress=True)
     kw = dict(scenes=scenes, samplers=samplers, checkpoints=(1, 2, 3, 4, 5, 6, 8, 10, 15, 20, 30), seeds=seeds,
               quality=quality, progress=False)
     with tempfile.TemporaryDirectory(prefix="dcm-bench-cluster-speed-") as tmp:

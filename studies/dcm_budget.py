@@ -20,7 +20,7 @@ import argparse
 import numpy as np
 
 from bench.run.registry import make_sampler
-from bench.run.runner import load_reference, output_image, scale_of, scene_source
+from bench.run.sources import load_reference, output_image, scale_of, scene_source
 from dcm.contour import LUMA
 from dcm.elements import SMOOTH
 from oracle import PixelOracle

@@ -12,7 +12,7 @@ import os
 import time
 
 from bench.run.registry import make_sampler
-from bench.run.runner import load_reference, scene_source
+from bench.run.sources import load_reference, scene_source
 from oracle import PixelOracle
 
 

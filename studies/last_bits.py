@@ -24,7 +24,8 @@ import dataclasses
 
 import numpy as np
 
-from bench.run.runner import load_reference, output_image, run_one, scale_of, scene_source
+from bench.run.runner import run_one
+from bench.run.sources import load_reference, output_image, scale_of, scene_source
 
 DEFAULT_SAMPLERS = ("dcm", "painter", "adaptive", "stratified", "random")
 

@@ -23,7 +23,7 @@ from test_runner import REPO, tiny_reference, write_exr
 
 from bench import cli
 
-from bench.run import cluster, registry, runner
+from bench.run import cluster, registry, runner, sources
 
 from bench.store import results
 from bench.store.layout import RunLayout
@@ -315,8 +315,8 @@ def cornell_local():
 
 def _ratio(a, b):
     """rel L1 between two references over what their noise floors predict for independent renders (1)."""
-    out = [runner.output_image(x.radiance, scale=3) for x in (a, b)]
-    fa, fb = (runner.reference_floor(x, scale=3)["rel_l1"] for x in (a, b))
+    out = [sources.output_image(x.radiance, scale=3) for x in (a, b)]
+    fa, fb = (sources.reference_floor(x, scale=3)["rel_l1"] for x in (a, b))
     return rel_l1(out[0], out[1]) / np.hypot(fa, fb)
 
 

@@ -47,7 +47,7 @@ def equal_cost_command(args):
         parse_budgets,
         run_scene,
     )
-    from bench.run.runner import rerenderable_scene
+    from bench.run.sources import rerenderable_scene
 
     resolve_quality(args.quality)
     K = positive_int(args.passes, "--passes")

@@ -70,7 +70,8 @@ def build_matrix(args):
 
 def run_command(args):
     from bench.run.cluster import ENV_ADDRESS, scheduler_from_env
-    from bench.run.runner import parse_specs, run_matrix, with_xml_options
+    from bench.run.runner import parse_specs, run_matrix
+    from bench.run.sources import with_xml_options
     from bench.run.suites import matrix_sources
 
     matrix = build_matrix(args)

@@ -43,7 +43,7 @@ def timing_command(args):
     from oracle.rendering.scenes import resolve_quality
 
     from bench.run import registry
-    from bench.run.runner import rerenderable_scene
+    from bench.run.sources import rerenderable_scene
     from bench.cost.timing import format_summary, time_scene, write_timing
     from bench.cost.timing_peers import check_peer
 

@@ -63,7 +63,7 @@ from bench.run import registry
 from bench.store.layout import RunLayout
 from bench.measure.metrics import HIGHER_IS_BETTER, compute_metrics, rel_l1, rel_l2
 from bench.store.results import COLUMNS, append_rows, ok_rows, read_results, update_json
-from bench.run.runner import output_image
+from bench.run.sources import output_image
 
 __all__ = [
     "ALLPIXEL",
@@ -626,7 +626,7 @@ def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4,
     from oracle.rendering.render import get_reference
     from oracle.rendering.scenes import resolve_quality
 
-    from bench.run.runner import reference_floor
+    from bench.run.sources import reference_floor
 
     stack, path = get_stack(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
                             reference_spp=reference_spp)

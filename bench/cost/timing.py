@@ -138,7 +138,7 @@ def _floor(scene, quality, work_shape, spp, full_out, scale):
     from oracle.rendering.render import reference_key
 
     from bench.measure.metrics import rel_l1
-    from bench.run.runner import output_image
+    from bench.run.sources import output_image
 
     try:
         key = reference_key(scene, quality=quality, spp=spp, work_shape=work_shape)
@@ -228,7 +228,7 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
 
     from bench.run import registry
     from bench.measure.metrics import rel_l1
-    from bench.run.runner import output_image
+    from bench.run.sources import output_image
 
     preset = resolve_quality(quality)
     spp = int(preset["spp"] if spp is None else spp)

@@ -101,7 +101,7 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
     from oracle.stats import derive_seed
 
     from bench.measure.metrics import rel_l1
-    from bench.run.runner import output_image
+    from bench.run.sources import output_image
 
     acc = None
     done = 0
@@ -181,7 +181,7 @@ def _adaptive_run(text, mscene, sensor, integrator, full_out, target, *, unit_sp
 
     from bench.run import registry
     from bench.measure.metrics import rel_l1
-    from bench.run.runner import output_image
+    from bench.run.sources import output_image
 
     oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, spp=unit_spp, seed=seed + 7919,
                                lines=lines, ids=False)

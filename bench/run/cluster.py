@@ -146,7 +146,8 @@ def run_remote(reference, digest, spec, seed, checkpoints, scene, quality):
         Artifact files by path relative to the run directory.
     """
     from bench.store.layout import RunLayout
-    from bench.run.runner import output_image, run_one, scale_of
+    from bench.run.runner import run_one
+    from bench.run.sources import output_image, scale_of
 
     if digest not in _FILTERED:
         scale = scale_of(reference)

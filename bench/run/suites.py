@@ -166,13 +166,13 @@ def resolve_scenes(entries, *, base=None):
 
 
 def matrix_sources(matrix):
-    """The :class:`bench.run.runner.SceneSource` of each scene of a :class:`bench.run.config.Matrix`, with its label and entry.
+    """The :class:`bench.run.sources.SceneSource` of each scene of a :class:`bench.run.config.Matrix`, with its label and entry.
 
     Returns
     -------
     sources : list of SceneSource
     """
-    from bench.run.runner import scene_source
+    from bench.run.sources import scene_source
 
     out = []
     labels = matrix.scene_labels or (None,) * len(matrix.scenes)
