@@ -168,7 +168,7 @@ def test_cluster_rows_and_artifacts_equal_the_local_run_to_the_last_digit(tmp_pa
     assert "scheduler" not in json.loads((tmp_path / "local" / "manifest.json").read_text())
     # The reference travelled to the workers once and they kept it: each one that ran a task holds it.
     digest = tiny_reference().digest()
-    held = client.run(lambda: list(__import__("bench.run.cluster").cluster._FILTERED))
+    held = client.run(lambda: list(__import__("bench.run.cluster").run.cluster._FILTERED))
     assert held and all(v in ([], [digest]) for v in held.values()) and [digest] in held.values()
 
 
