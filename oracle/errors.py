@@ -40,7 +40,7 @@ class InvalidReference(ReferenceFileError):
 
 
 class SamplerError(DcmBenchError):
-    """A sampler or reconstructor configured or bound with input it cannot use."""
+    """A sampler, reconstructor or denoiser configured, bound or called with input it cannot use."""
 
 
 class OracleError(DcmBenchError):

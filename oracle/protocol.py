@@ -1,4 +1,4 @@
-"""The sampler and reconstructor contracts every plugin implements.
+"""The sampler, reconstructor and denoiser contracts every plugin implements.
 
 This module is the bottom of the toolkit's dependency graph: ``dcm`` and
 ``baselines`` import it, ``bench`` drives it, and it imports none of them.
@@ -7,13 +7,14 @@ This module is the bottom of the toolkit's dependency graph: ``dcm`` and
 from __future__ import annotations
 
 import abc
+import time
 
 import numpy as np
 
 from .errors import SamplerError
 from .params import validate
 
-__all__ = ["Sampler", "Reconstructor", "SamplerError"]
+__all__ = ["Sampler", "Reconstructor", "Denoiser", "SamplerError"]
 
 
 class Sampler(abc.ABC):
@@ -238,3 +239,111 @@ class Reconstructor(abc.ABC):
     @abc.abstractmethod
     def __call__(self, rows, cols, values, shape):
         """Return the (H, W, 3) float32 image through the known pixels."""
+
+
+def _check_image(name, image, shape=None):
+    """``image`` as a C-contiguous (M, N, 3) float32 array, or one error naming ``name``."""
+    if not isinstance(image, np.ndarray):
+        raise SamplerError(f"{name} must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.float32:
+        # Refused, not converted: a float64 render halved silently is an error a user never sees.
+        raise SamplerError(f"{name} must be float32, got {image.dtype} (convert with .astype(np.float32))")
+    want = "(M, N, 3)" if shape is None else f"{tuple(shape)}, the shape of color,"
+    if image.ndim != 3 or image.shape[2] != 3 or min(image.shape[:2]) < 1 or (
+            shape is not None and image.shape != tuple(shape)):
+        raise SamplerError(f"{name} must have shape {want} got {image.shape}")
+    if not np.isfinite(image).all():
+        raise SamplerError(f"{name} must be finite (it holds NaN or infinity)")
+    return np.ascontiguousarray(image)
+
+
+class Denoiser(abc.ABC):
+    """Base class of image denoisers (``SOURCE+name`` after an image source).
+
+    A denoiser maps the noisy linear-radiance image a renderer has at some
+    cost, and optionally the first-hit albedo and shading normal from the
+    same passes, to a denoised image. It never sees the reference.
+
+    A plugin **must** implement
+
+    ``_denoise(self, color, albedo, normal) -> (M, N, 3) float32``
+        ``color`` : (M, N, 3) float32, finite, C-contiguous; ``albedo`` and
+        ``normal`` : the same, or None. :meth:`denoise` has checked them, and
+        passes only the auxiliary images named in ``self.aux`` (others are
+        None). It must not modify its inputs, must return a finite image of
+        ``color``'s shape, and must give the same output for the same input.
+
+    A plugin **may** implement or set
+
+    ``name`` (class attribute)
+        Registry name; defaults to the entry-point name.
+    ``params`` (class attribute, dict name -> :class:`oracle.params.Param`)
+        Accepted keywords, validated at construction as for a sampler;
+        ``self.config`` holds the result.
+    ``aux`` (class or instance attribute, tuple of str)
+        The auxiliary images this configured denoiser uses, a subset of
+        ``('albedo', 'normal')`` in that order; ``()`` (the default) for
+        colour only. :meth:`denoise` refuses a call that lacks one of them,
+        and a driver reads it to know what to pass.
+
+    Attributes
+    ----------
+    last_s : float or None
+        Wall time of the last :meth:`denoise` call in seconds (validation
+        included), for the cost of denoising wherever time is reported.
+    """
+
+    name: str = ""
+    params: dict = {}
+    aux: tuple = ()
+
+    def __init__(self, **params):
+        self.config = validate(self.name or type(self).__name__, self.params, params)
+        self.last_s = None
+
+    def denoise(self, color, *, albedo=None, normal=None):
+        """Denoise ``color``, guided by ``albedo`` and ``normal`` where the denoiser uses them.
+
+        Parameters
+        ----------
+        color : (M, N, 3) float32 ndarray
+            Noisy linear radiance.
+        albedo : (M, N, 3) float32 ndarray, optional
+            First-hit albedo from the same passes, in [0, 1].
+        normal : (M, N, 3) float32 ndarray, optional
+            First-hit shading normal from the same passes, in [-1, 1].
+            Images the denoiser does not use (see ``aux``) are checked,
+            then ignored, so a driver may pass every image it has.
+
+        Returns
+        -------
+        image : (M, N, 3) float32 ndarray
+
+        Raises
+        ------
+        SamplerError
+            An image of the wrong type, dtype or shape, or holding NaN (the
+            message names it), or an auxiliary image the denoiser needs is
+            missing.
+        """
+        t0 = time.perf_counter()
+        who = self.name or type(self).__name__
+        color = _check_image("color", color)
+        given = {"albedo": albedo, "normal": normal}
+        for key in ("albedo", "normal"):
+            if given[key] is not None:
+                given[key] = _check_image(key, given[key], color.shape)
+        missing = [k for k in self.aux if given[k] is None]
+        if missing:
+            raise SamplerError(f"{who} uses {' and '.join(self.aux)} images; {', '.join(missing)} not given")
+        use = {k: (given[k] if k in self.aux else None) for k in given}
+        out = self._denoise(color, use["albedo"], use["normal"])
+        out = np.ascontiguousarray(out, dtype=np.float32)
+        if out.shape != color.shape:
+            raise RuntimeError(f"{who} returned shape {out.shape} for an input of shape {color.shape}")
+        self.last_s = time.perf_counter() - t0
+        return out
+
+    @abc.abstractmethod
+    def _denoise(self, color, albedo, normal):
+        """Return the denoised (M, N, 3) image of checked inputs."""
