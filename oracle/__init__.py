@@ -16,12 +16,13 @@ from .errors import (
                      SamplerError,
                      SceneError,
 )
-from .protocol import Reconstructor, Sampler
+from .protocol import Denoiser, Reconstructor, Sampler
 
 __all__ = [
     "BudgetExceeded",
     "ConfigError",
     "DcmBenchError",
+    "Denoiser",
     "InvalidReference",
     "OracleError",
     "PixelOracle",

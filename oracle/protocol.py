@@ -246,7 +246,7 @@ def _check_image(name, image, shape=None):
     if not isinstance(image, np.ndarray):
         raise SamplerError(f"{name} must be a numpy array, got {type(image).__name__}")
     if image.dtype != np.float32:
-        # Refused, not converted: a float64 render halved silently is an error a user never sees.
+        # Refused, not converted: the toolkit keeps float32 and never changes a caller's precision silently.
         raise SamplerError(f"{name} must be float32, got {image.dtype} (convert with .astype(np.float32))")
     want = "(M, N, 3)" if shape is None else f"{tuple(shape)}, the shape of color,"
     if image.ndim != 3 or image.shape[2] != 3 or min(image.shape[:2]) < 1 or (
