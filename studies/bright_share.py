@@ -30,7 +30,7 @@ __all__ = ["bright_share", "main"]
 
 
 def _ranking(ref, by):
-    from bench.measure.metrics import luminance
+    from bench.measure.tonemap import luminance
 
     y = luminance(ref)
     if by == "luminance":

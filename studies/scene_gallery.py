@@ -48,9 +48,9 @@ def noise_floor(ref, *, scale=3):
 
 def gallery_image(ref):
     """(H, 2W + 4, 3) uint8: tone-mapped radiance, a white gap, black lines on white."""
-    from bench.measure.tonemap import tonemap_srgb
+    from bench.measure.tonemap import srgb8
 
-    rgb = tonemap_srgb(ref.radiance)
+    rgb = srgb8(ref.radiance)  # the report's tone map, exposed for this scene
     lines = np.where(ref.lines[..., None], 0, 255).astype(np.uint8).repeat(3, axis=2)
     gap = np.full((rgb.shape[0], 4, 3), 255, np.uint8)
     return np.concatenate([rgb, gap, lines], axis=1)

@@ -1,4 +1,4 @@
-"""``dcm-bench inspect`` and the display helpers it uses (tone mapping, id colours, lines)."""
+"""``dcm-bench inspect`` and the display helpers it uses (id colours, lines; the tone map is tests/test_tonemap.py)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import pytest
 from PIL import Image
 
 from bench.cli import main
-from bench.measure.tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
+from bench.measure.tonemap import srgb8
+from bench.show.inspection import id_colours, lines_image
 from oracle import Reference
 from oracle.io.exr import write_reference
 
@@ -36,29 +37,6 @@ def small_reference():
 # ---------------------------------------------------------------------------------------------
 # Display helpers
 # ---------------------------------------------------------------------------------------------
-def test_tonemap_known_values():
-    rad = np.array([[[0, 0, 0], [1, 1, 1], [np.nan, 0, 0], [np.inf, 0, 0], [-1, -1, -1]]], np.float32)
-    out = tonemap_srgb(rad, exposure=1.0)
-    assert out.dtype == np.uint8 and out.shape == (1, 5, 3)
-    # Grey L = 1: Reinhard gives 0.5, sRGB(0.5) = 1.055 * 0.5**(1/2.4) - 0.055 = 0.7354 -> 188.
-    np.testing.assert_array_equal(out[0, 1], [188, 188, 188])
-    np.testing.assert_array_equal(out[0, 0], [0, 0, 0])
-    np.testing.assert_array_equal(out[0, 2], [0, 0, 0])
-    np.testing.assert_array_equal(out[0, 3], [255, 255, 255])
-    np.testing.assert_array_equal(out[0, 4], [0, 0, 0])
-
-
-def test_auto_exposure_maps_log_average_to_key():
-    rad = np.full((4, 4, 3), 2.0, np.float32)
-    np.testing.assert_allclose(auto_exposure(rad), 0.09, rtol=1e-5)
-    np.testing.assert_array_equal(tonemap_srgb(rad), tonemap_srgb(rad * 10))  # exposure follows the image
-    assert auto_exposure(np.zeros((2, 2, 3), np.float32)) == 1.0
-    with pytest.raises(ValueError, match="exposure must be"):
-        tonemap_srgb(rad, exposure=0)
-    with pytest.raises(ValueError, match=r"radiance must be an \(M, N, 3\) array"):
-        tonemap_srgb(np.zeros((4, 4)))
-
-
 def test_id_colours_are_stable_distinct_and_never_black():
     ids = np.arange(200, dtype=np.uint32).reshape(10, 20)
     col = id_colours(ids)
@@ -80,12 +58,14 @@ def test_lines_image():
 # ---------------------------------------------------------------------------------------------
 # The command, in-process
 # ---------------------------------------------------------------------------------------------
-def test_inspect_prints_and_writes_three_pngs(tmp_path, capsys):
+def test_inspect_prints_and_writes_three_pngs(tmp_path, monkeypatch, capsys):
     ref = small_reference()
     path = write_reference(tmp_path / "toy.exr", ref)
+    monkeypatch.chdir(tmp_path)
     assert main(["inspect", str(path)]) == 0
     out = capsys.readouterr().out
     assert "6 rows x 8 cols" in out
+    assert "radiance    from R, G, B\n" in out
     assert "id " in out and "4294967295" in out
     assert "0 NaN, 0 Inf" in out and "scene=toy" in out
     for tag in ("rgb", "ids", "lines"):
@@ -95,7 +75,9 @@ def test_inspect_prints_and_writes_three_pngs(tmp_path, capsys):
     lines = np.asarray(Image.open(tmp_path / "toy_lines.png"))
     assert rgb.shape == ids.shape == lines.shape == (6, 8, 3)
     np.testing.assert_array_equal(rgb[:, :4], 0)
-    assert (rgb[:, 4:, 0] > rgb[:, 4:, 2]).all()
+    # The report's tone map: Y99 of the lit half, Y = 0.58825, becomes white; red clips at 1 / 0.58825 > 1.
+    np.testing.assert_array_equal(rgb[:, 4:], srgb8(ref.radiance[:, 4:], exposure=1 / 0.58825))
+    assert (rgb[:, 4:, 0] == 255).all() and (rgb[:, 4:, 0] > rgb[:, 4:, 2]).all()
     np.testing.assert_array_equal(ids, id_colours(ref.ids))
     np.testing.assert_array_equal(lines[..., 1] > 0, ref.lines)
 
@@ -113,20 +95,17 @@ def test_inspect_prefix_option_and_no_png(tmp_path, capsys):
     assert not list(tmp_path.glob("none*"))
 
 
-def test_read_only_directory_writes_into_cwd(tmp_path, monkeypatch, capsys):
-    src = tmp_path / "ro"
+def test_pngs_go_into_cwd_not_beside_the_input(tmp_path, monkeypatch, capsys):
+    src = tmp_path / "data"
     src.mkdir()
-    write_reference(src / "toy.exr", small_reference())
-    src.chmod(0o555)
+    write_reference(src / "toy.exr", small_reference())  # a writable folder: still left alone
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     monkeypatch.chdir(cwd)
-    try:
-        assert main(["inspect", str(src / "toy.exr")]) == 0
-    finally:
-        src.chmod(0o755)
+    assert main(["inspect", str(src / "toy.exr")]) == 0
     assert sorted(p.name for p in cwd.iterdir()) == ["toy_ids.png", "toy_lines.png", "toy_rgb.png"]
     assert sorted(p.name for p in src.iterdir()) == ["toy.exr"]
+    assert f"wrote {cwd / 'toy_rgb.png'}" in capsys.readouterr().out
 
 
 def test_unreadable_file_gives_one_error_line(tmp_path, capsys):
@@ -140,16 +119,19 @@ def test_unreadable_file_gives_one_error_line(tmp_path, capsys):
     assert capsys.readouterr().err == f"dcm-bench: error: {tmp_path / 'missing.exr'}: file not found\n"
 
 
-def test_nonfinite_file_is_inspected_with_counts(tmp_path, capsys):
+def test_nonfinite_file_is_inspected_with_counts(tmp_path, monkeypatch, capsys):
     rad = np.ones((4, 4, 3), np.float32)
     rad[0, 0, 0] = np.nan
     rad[1, 1] = np.inf
     path = write_reference(tmp_path / "nan.exr", Reference(radiance=rad))
+    monkeypatch.chdir(tmp_path)
     assert main(["inspect", str(path)]) == 0
     out = capsys.readouterr().out
     assert "1 NaN, 3 Inf radiance values in 2 pixels (samplers refuse this file)" in out
+    assert "exposure    1\n" in out  # the exposure ignores the non-finite pixels
     png = np.asarray(Image.open(tmp_path / "nan_rgb.png"))
     np.testing.assert_array_equal(png[1, 1], [255, 255, 255])
+    np.testing.assert_array_equal(png[0, 0], [0, 255, 255])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -196,3 +178,20 @@ def test_real_files_inspect_into_cwd(name, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"{stem}_rgb.png"]
     assert "channels" in proc.stdout and "non-finite" in proc.stdout
     assert not list((DATA / name).parent.glob("*.png"))
+
+
+YC = ["Flowers.exr", "MtTamNorth.exr", "StarField.exr"]
+
+
+@needs_data
+@pytest.mark.parametrize("name", YC)
+def test_luminance_chroma_files_inspect_in_colour(name, tmp_path):
+    # These crashed with KeyError: 'R' (the reader names Y, RY, BY for them) and exited 3.
+    path = DATA / "LuminanceChroma" / name
+    proc = run_cli(["inspect", str(path)], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "  radiance    from Y, RY, BY (luminance/chroma, converted to RGB)\n" in proc.stdout
+    png = tmp_path / f"{path.stem}_rgb.png"
+    assert f"wrote {png}" in proc.stdout and sorted(tmp_path.iterdir()) == [png]
+    rgb = np.asarray(Image.open(png)).astype(int)
+    assert rgb.shape[2] == 3 and (rgb[..., 0] != rgb[..., 2]).mean() > 0.05  # colour, not grey

@@ -145,16 +145,6 @@ def test_plot_run_rejects_unmeasured_metric(tmp_path):
         plots.plot_run(lay.root, metrics=["flip"])
 
 
-def test_tonemap_and_exposure_known_values():
-    img = np.full((4, 5, 3), 2.0, np.float32)
-    assert plots.display_exposure(img) == pytest.approx(0.5)
-    img[0, 0] = (0.5, 0.0, np.nan)
-    out = plots.tonemap(img, exposure=1.0)
-    assert out.dtype == np.float32
-    np.testing.assert_allclose(out[0, 0], [1.055 * 0.5 ** (1 / 2.4) - 0.055, 0.0, 0.0], rtol=1e-6)
-    np.testing.assert_allclose(out[1, 1], 1.0)
-
-
 def test_abs_error_is_channel_mean():
     ref = np.zeros((2, 3, 3), np.float32)
     approx = ref.copy()

@@ -14,19 +14,20 @@ def register(subparsers):
         "inspect",
         help=HELP,
         description=(
-            f"{HELP[0].upper()}{HELP[1:]}. Writes PREFIX_rgb.png (tone-mapped radiance: exposure "
-            "to the log-average luminance, Reinhard, sRGB), PREFIX_ids.png (a random colour per "
-            "object id) and PREFIX_lines.png (white lines) for the layers the file has."
+            f"{HELP[0].upper()}{HELP[1:]}. Writes PREFIX_rgb.png (the report's tone map: exposure "
+            "mapping the 99th-percentile luminance to white, clipped, sRGB), PREFIX_ids.png (a random "
+            "colour per object id) and PREFIX_lines.png (white lines) for the layers the file has, by default into "
+            "the current directory."
         ),
     )
     p.add_argument("file", metavar="FILE.exr", help="an EXR file (a dcm-bench reference or any RGB EXR)")
     p.add_argument(
         "-o", "--output", metavar="PREFIX", default=None,
-        help="prefix of the PNG files (default: the file's path without .exr, or the current "
-             "directory when the file's directory is not writable)",
+        help="prefix of the PNG files, or a directory to put them in (default: the file's name "
+             "without .exr, in the current directory)",
     )
     p.add_argument("--exposure", type=float, default=None,
-                   help="radiance multiplier before tone mapping (default: automatic)")
+                   help="radiance multiplier before tone mapping (default: 1 / the 99th-percentile luminance)")
     p.add_argument("--no-png", action="store_true", help="print the description only")
     p.set_defaults(func=run)
 

@@ -7,15 +7,14 @@ paper scores it, Section 3.3) and keeps the two relative norms on the work
 image as well.
 
 Tone mapping used by the display-referred metrics (``psnr``, ``ssim``,
-``de2000``), stated once here and quoted by the README:
+``de2000``) is :mod:`bench.measure.tonemap`'s, stated there and quoted by the
+README:
 
-1. exposure: both images are multiplied by ``1 / Y99``, where ``Y99`` is the
-   99th percentile of the *reference's* Rec. 709 luminance
-   ``Y = 0.2126 R + 0.7152 G + 0.0722 B`` (so about 1% of reference pixels
-   are brighter than white; a bright lamp cannot darken the whole picture the
-   way a max or mean normalization would);
-2. ``psnr`` and ``ssim``: clip to [0, 1], then the sRGB OETF (IEC 61966-2-1),
-   then compare with ``data_range=1``;
+1. exposure: both images are multiplied by ``1 / Y99``
+   (:func:`~bench.measure.tonemap.exposure_scale`), where ``Y99`` is the 99th
+   percentile of the *reference's* Rec. 709 luminance;
+2. ``psnr`` and ``ssim``: :func:`~bench.measure.tonemap.tonemap` (clip to
+   [0, 1], then the sRGB OETF), then compare with ``data_range=1``;
 3. ``de2000``: the exposed linear sRGB (negatives clipped to 0, no upper clip)
    goes to CIE XYZ, then to CIE L*a*b* with the D65 white of sRGB (white is
    ``Y = 1``, i.e. the reference's 99th percentile luminance), and the mean
@@ -32,7 +31,7 @@ import os
 
 import numpy as np
 
-from oracle.stats import REC709_WEIGHTS
+from bench.measure.tonemap import exposure_scale, luminance, tonemap
 
 __all__ = [
     "RELMSE_EPS",
@@ -42,9 +41,6 @@ __all__ = [
     "METRIC_COLUMNS",
     "HIGHER_IS_BETTER",
     "metric_label",
-    "luminance",
-    "exposure_scale",
-    "tonemap",
     "rel_l1",
     "rel_l2",
     "relmse",
@@ -89,65 +85,6 @@ def _ratio(num, den):
         return float(num / den)
     # A black reference: exact match is no error, anything else is unbounded.
     return 0.0 if num == 0 else float("inf")
-
-
-def luminance(image):
-    """Rec. 709 relative luminance of linear sRGB.
-
-    Parameters
-    ----------
-    image : (M, N, 3) ndarray
-
-    Returns
-    -------
-    y : (M, N) ndarray
-    """
-    arr = np.asarray(image)
-    wr, wg, wb = REC709_WEIGHTS
-    return arr[..., 0] * wr + arr[..., 1] * wg + arr[..., 2] * wb
-
-
-def exposure_scale(reference, *, percentile=99.0):
-    """The factor mapping the reference's ``percentile`` luminance to 1 (1 for a black reference).
-
-    Parameters
-    ----------
-    reference : (M, N, 3) ndarray
-        Linear radiance.
-    percentile : float, optional
-        Luminance percentile that becomes white.
-
-    Returns
-    -------
-    scale : float
-    """
-    y = float(np.percentile(luminance(np.asarray(reference, dtype=np.float64)), percentile))
-    if not y > 0:
-        y = float(luminance(np.asarray(reference, dtype=np.float64)).max())
-    return 1.0 / y if y > 0 else 1.0
-
-
-def _srgb_oetf(linear):
-    return np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * np.power(linear, 1 / 2.4) - 0.055)
-
-
-def tonemap(image, *, exposure):
-    """Display encoding used by ``psnr`` and ``ssim``: scale, clip to [0, 1], sRGB OETF.
-
-    Parameters
-    ----------
-    image : (M, N, 3) ndarray
-        Linear radiance.
-    exposure : float
-        Multiplier applied before clipping (see :func:`exposure_scale`).
-
-    Returns
-    -------
-    encoded : (M, N, 3) float32 ndarray
-        Values in [0, 1].
-    """
-    lin = np.clip(np.asarray(image, dtype=np.float64) * float(exposure), 0.0, 1.0)
-    return _srgb_oetf(lin).astype(np.float32)
 
 
 def rel_l1(reference, approx):

@@ -1,132 +1,146 @@
-"""Display images: linear radiance to 8-bit sRGB, ids to random colours, line buffers to black and white.
+"""The one tone map: linear radiance to display sRGB, for the metrics, the figures, the report and ``inspect``.
 
-Tone mapping (:func:`tonemap_srgb`)
------------------------------------
-1. Exposure: the radiance is multiplied by ``exposure``. By default
-   :func:`auto_exposure` picks ``key / L_avg``, with ``L_avg`` the geometric
-   mean of the finite Rec. 709 luminance (Reinhard et al. 2002, key 0.18).
-   Pass the same ``exposure`` to every image that must be compared.
-2. Reinhard's global operator on luminance, ``L / (1 + L)``; colours are
-   scaled by the same factor, so hue is kept.
-3. Clip to [0, 1], sRGB transfer function, round to uint8.
+1. Exposure (:func:`exposure_scale`): one multiplier per scene, ``1 / Y99``,
+   where ``Y99`` is the 99th percentile of the **reference's** Rec. 709
+   luminance ``Y = 0.2126 R + 0.7152 G + 0.0722 B`` (:func:`luminance`). About
+   1% of the reference's pixels are brighter than white, and a bright lamp
+   cannot darken the whole picture the way a max or mean normalization would.
+   Pass the same exposure to every image that is compared with the reference.
+2. Encoding (:func:`tonemap`): clip the exposed radiance to [0, 1], then the
+   sRGB OETF of IEC 61966-2-1 (:func:`srgb_encode`). PSNR and SSIM are
+   computed on exactly this float image; :func:`srgb8` rounds it to 8 bits
+   for PNGs.
 
-NaN and negative values show black; +Inf shows white.
+NaN shows black, +Inf white, negative values black. The maths is float64
+throughout and the result float32, so the metrics see the same bits they
+always have.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from oracle.stats import LUMA_709
+from oracle.stats import REC709_WEIGHTS
 
-__all__ = ["auto_exposure", "tonemap_srgb", "id_colours", "lines_image"]
-
-
-
-def _check_rgb(radiance, name="radiance"):
-    radiance = np.asarray(radiance)
-    if radiance.ndim != 3 or radiance.shape[2] != 3:
-        raise ValueError(f"{name} must be an (M, N, 3) array, got shape {radiance.shape}")
-    return radiance
+__all__ = ["luminance", "exposure_scale", "srgb_encode", "tonemap", "srgb8"]
 
 
-def auto_exposure(radiance, *, key=0.18):
-    """Exposure that maps the log-average luminance to ``key``.
-
-    Parameters
-    ----------
-    radiance : (M, N, 3) ndarray
-        Linear RGB.
-    key : float, optional
-
-    Returns
-    -------
-    exposure : float
-        1.0 for an image with no positive finite luminance.
-    """
-    radiance = _check_rgb(radiance)
-    lum = radiance.astype(np.float32, copy=False) @ LUMA_709
-    lum = lum[np.isfinite(lum) & (lum > 0)]
-    if lum.size == 0:
-        return 1.0
-    log_avg = float(np.exp(np.mean(np.log(lum.astype(np.float64) + 1e-6))))
-    return key / log_avg
+def _check_rgb(image, name):
+    arr = np.asarray(image)
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise ValueError(f"{name} must be an (M, N, 3) RGB image, got shape {arr.shape}")
+    return arr
 
 
-def _srgb_encode(x):
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-
-
-def tonemap_srgb(radiance, *, exposure=None):
-    """Tone-map linear radiance to an 8-bit sRGB image.
-
-    Parameters
-    ----------
-    radiance : (M, N, 3) ndarray
-        Linear RGB; NaN/Inf allowed (see the module docstring).
-    exposure : float, optional
-        Multiplier applied before the operator; default :func:`auto_exposure`.
-
-    Returns
-    -------
-    image : (M, N, 3) uint8 ndarray
-    """
-    radiance = _check_rgb(radiance)
-    if exposure is None:
-        exposure = auto_exposure(radiance)
-    elif not np.isfinite(exposure) or exposure <= 0:
+def _check_exposure(exposure):
+    k = float(exposure)
+    if not (np.isfinite(k) and k > 0):
         raise ValueError(f"exposure must be a positive finite number, got {exposure!r}")
-    rgb = radiance.astype(np.float32) * np.float32(exposure)
-    posinf = np.isposinf(rgb).any(axis=2)
-    rgb = np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0)
-    rgb = np.maximum(rgb, 0.0)
-    lum = rgb @ LUMA_709
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(lum > 0, 1.0 / (1.0 + lum), 1.0).astype(np.float32)
-    mapped = np.clip(rgb * scale[..., None], 0.0, 1.0)
-    mapped[posinf] = 1.0
-    return np.round(_srgb_encode(mapped) * 255.0).astype(np.uint8)
+    return k
 
 
-def id_colours(ids):
-    """A random, stable colour per object id (the same id gets the same colour in every image).
+def luminance(image):
+    """Rec. 709 relative luminance of linear sRGB.
 
     Parameters
     ----------
-    ids : (M, N) integer ndarray
+    image : (M, N, 3) ndarray
 
     Returns
     -------
-    image : (M, N, 3) uint8 ndarray
-        Channels in [48, 255], so no id is drawn black.
+    y : (M, N) ndarray
+        In the dtype arithmetic of ``image`` and the float weights.
     """
-    ids = np.asarray(ids)
-    if ids.ndim != 2 or not np.issubdtype(ids.dtype, np.integer):
-        raise ValueError(f"ids must be an (M, N) integer array, got {ids.dtype} of shape {ids.shape}")
-    # A 32-bit integer hash (lowbias32); stable across runs, unlike a seeded palette lookup.
-    x = ids.astype(np.uint64) & np.uint64(0xFFFFFFFF)
-    mask = np.uint64(0xFFFFFFFF)
-    x ^= x >> np.uint64(16)
-    x = (x * np.uint64(0x7FEB352D)) & mask
-    x ^= x >> np.uint64(15)
-    x = (x * np.uint64(0x846CA68B)) & mask
-    x ^= x >> np.uint64(16)
-    rgb = np.stack([(x >> np.uint64(s)) & np.uint64(0xFF) for s in (0, 8, 16)], axis=-1)
-    return (48 + rgb.astype(np.uint16) * 207 // 255).astype(np.uint8)
+    arr = np.asarray(image)
+    wr, wg, wb = REC709_WEIGHTS
+    return arr[..., 0] * wr + arr[..., 1] * wg + arr[..., 2] * wb
 
 
-def lines_image(lines):
-    """White lines on black.
+def exposure_scale(reference, *, percentile=99.0):
+    """The factor mapping the reference's ``percentile`` luminance to 1.
+
+    Non-finite pixels are left out; when the percentile is not positive the
+    maximum luminance is used instead.
 
     Parameters
     ----------
-    lines : (M, N) bool ndarray
+    reference : (M, N, 3) ndarray
+        Linear radiance.
+    percentile : float, optional
+        Luminance percentile that becomes white.
 
     Returns
     -------
-    image : (M, N, 3) uint8 ndarray
+    scale : float
+        1.0 for a reference with no positive finite luminance.
     """
-    lines = np.asarray(lines)
-    if lines.ndim != 2:
-        raise ValueError(f"lines must be an (M, N) array, got shape {lines.shape}")
-    return np.repeat((lines.astype(bool) * np.uint8(255))[..., None], 3, axis=2)
+    y = luminance(np.asarray(reference, dtype=np.float64))
+    finite = np.isfinite(y)
+    if not finite.all():  # only ``inspect`` shows such files; the metrics refuse them
+        y = y[finite]
+        if y.size == 0:
+            return 1.0
+    p = float(np.percentile(y, percentile))
+    if not p > 0:
+        p = float(y.max())
+    return 1.0 / p if p > 0 else 1.0
+
+
+def srgb_encode(linear):
+    """The sRGB OETF (IEC 61966-2-1) of linear values in [0, 1].
+
+    Parameters
+    ----------
+    linear : ndarray
+        Values in [0, 1]; computed in the input's float dtype.
+
+    Returns
+    -------
+    encoded : ndarray
+        Same shape, values in [0, 1].
+    """
+    linear = np.asarray(linear)
+    return np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * np.power(linear, 1 / 2.4) - 0.055)
+
+
+def tonemap(image, *, exposure):
+    """Display encoding ``srgb_encode(clip(exposure * image, 0, 1))``, the image PSNR and SSIM compare.
+
+    Parameters
+    ----------
+    image : (M, N, 3) ndarray
+        Linear radiance; NaN shows black, +Inf white.
+    exposure : float
+        Positive multiplier applied before clipping (see :func:`exposure_scale`).
+
+    Returns
+    -------
+    encoded : (M, N, 3) float32 ndarray
+        Values in [0, 1].
+    """
+    arr = _check_rgb(image, "image")
+    k = _check_exposure(exposure)
+    lin = np.asarray(arr, dtype=np.float64) * k
+    if not np.isfinite(lin).all():
+        lin = np.nan_to_num(lin, nan=0.0, posinf=1.0, neginf=0.0)
+    return srgb_encode(np.clip(lin, 0.0, 1.0)).astype(np.float32)
+
+
+def srgb8(image, *, exposure=None):
+    """:func:`tonemap` rounded to 8 bits, for PNG files.
+
+    Parameters
+    ----------
+    image : (M, N, 3) ndarray
+        Linear radiance.
+    exposure : float, optional
+        Multiplier; default :func:`exposure_scale` of ``image`` itself. Pass
+        the reference's exposure to show an approximation beside it.
+
+    Returns
+    -------
+    display : (M, N, 3) uint8 ndarray
+    """
+    if exposure is None:
+        exposure = exposure_scale(_check_rgb(image, "image"))
+    return (tonemap(image, exposure=exposure) * 255 + 0.5).astype(np.uint8)

@@ -1,4 +1,9 @@
-"""What ``dcm-bench inspect`` reports about an EXR: the printed description and the PNG previews."""
+"""What ``dcm-bench inspect`` reports about an EXR: the printed description and the PNG previews.
+
+The radiance preview uses the one tone map of :mod:`bench.measure.tonemap`
+(the report's and the metrics'); ids get a random colour each and lines are
+drawn white on black.
+"""
 
 from __future__ import annotations
 
@@ -6,21 +11,63 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
+
 from oracle.errors import ConfigError
 
-from bench.measure.tonemap import auto_exposure, id_colours, lines_image, tonemap_srgb
+from bench.measure.tonemap import exposure_scale, srgb8
 
-__all__ = ["agreement_lines", "default_prefix", "describe", "preview_prefix", "write_previews"]
+__all__ = ["agreement_lines", "default_prefix", "describe", "id_colours", "lines_image", "preview_prefix",
+           "write_previews"]
+
+
+def id_colours(ids):
+    """A random, stable colour per object id (the same id gets the same colour in every image).
+
+    Parameters
+    ----------
+    ids : (M, N) integer ndarray
+
+    Returns
+    -------
+    image : (M, N, 3) uint8 ndarray
+        Channels in [48, 255], so no id is drawn black.
+    """
+    ids = np.asarray(ids)
+    if ids.ndim != 2 or not np.issubdtype(ids.dtype, np.integer):
+        raise ValueError(f"ids must be an (M, N) integer array, got {ids.dtype} of shape {ids.shape}")
+    # A 32-bit integer hash (lowbias32); stable across runs, unlike a seeded palette lookup.
+    x = ids.astype(np.uint64) & np.uint64(0xFFFFFFFF)
+    mask = np.uint64(0xFFFFFFFF)
+    x ^= x >> np.uint64(16)
+    x = (x * np.uint64(0x7FEB352D)) & mask
+    x ^= x >> np.uint64(15)
+    x = (x * np.uint64(0x846CA68B)) & mask
+    x ^= x >> np.uint64(16)
+    rgb = np.stack([(x >> np.uint64(s)) & np.uint64(0xFF) for s in (0, 8, 16)], axis=-1)
+    return (48 + rgb.astype(np.uint16) * 207 // 255).astype(np.uint8)
+
+
+def lines_image(lines):
+    """White lines on black.
+
+    Parameters
+    ----------
+    lines : (M, N) bool ndarray
+
+    Returns
+    -------
+    image : (M, N, 3) uint8 ndarray
+    """
+    lines = np.asarray(lines)
+    if lines.ndim != 2:
+        raise ValueError(f"lines must be an (M, N) array, got shape {lines.shape}")
+    return np.repeat((lines.astype(bool) * np.uint8(255))[..., None], 3, axis=2)
 
 
 def default_prefix(path):
-    """``path`` without its suffix, or the same name in the current directory if the file's is read-only."""
-    path = Path(path)
-    parent = path.parent
-    # A directory with no write bit counts as read-only even for root, who may write anyway.
-    if os.access(parent, os.W_OK) and parent.stat().st_mode & 0o222:
-        return path.with_suffix("")
-    return Path.cwd() / path.stem
+    """``<stem>`` of ``path`` in the current directory: the input's own folder may be data the user does not own."""
+    return Path.cwd() / Path(path).stem
 
 
 def _fmt(v):
@@ -43,8 +90,11 @@ def describe(info, ref):
         out.append(f"  windows     data {tuple(info['data_window'])}, display {tuple(info['display_window'])}")
     if info["views"]:
         out.append(f"  views       {', '.join(info['views'])} (radiance from the default view)")
-    rgb = info["rgb_from"]
-    out.append(f"  radiance    from {rgb['R']}, {rgb['G']}, {rgb['B']}")
+    src = info["rgb_from"]
+    if all(c in src for c in "RGB"):
+        out.append(f"  radiance    from {src['R']}, {src['G']}, {src['B']}")
+    else:  # luminance/chroma: the reader names Y, RY and BY, and converts them to RGB
+        out.append(f"  radiance    from {', '.join(src.values())} (luminance/chroma, converted to RGB)")
     width = max(len(c["name"]) for c in info["channels"])
     out.append(f"  channels    {len(info['channels'])}")
     out.append(f"    {'name':<{width}}  type   {'min':>12} {'max':>12} {'NaN':>8} {'Inf':>8}")
@@ -90,10 +140,10 @@ def write_previews(ref, prefix, *, exposure=None):
     -------
     paths : list of Path
     exposure : float
-        The exposure used (automatic when ``exposure`` is None).
+        The exposure used (:func:`~bench.measure.tonemap.exposure_scale` of the radiance when ``exposure`` is None).
     """
-    exposure = exposure if exposure is not None else auto_exposure(ref.radiance)
-    images = {"rgb": tonemap_srgb(ref.radiance, exposure=exposure)}
+    exposure = exposure if exposure is not None else exposure_scale(ref.radiance)
+    images = {"rgb": srgb8(ref.radiance, exposure=exposure)}
     if ref.ids is not None:
         images["ids"] = id_colours(ref.ids)
     if ref.lines is not None:

@@ -4,13 +4,11 @@ Plot data is built first (:func:`curve_data`, :func:`stage_points`: plain
 arrays from the tidy rows), then drawn (:func:`metric_figure`), so the report
 and the ``plot`` command draw the same thing.
 
-Display tone mapping (every picture here and in the report) is the one PSNR
-and SSIM are computed on (:mod:`bench.measure.metrics`): the image is multiplied by an
-exposure that maps the **reference's** 99th-percentile luminance (Rec. 709
-weights) to 1, clipped to [0, 1], then encoded with the sRGB OETF. One
-exposure per scene, so all samplers are shown alike. Error maps
-show the channel mean of ``|F - A|`` on the same exposure (1.0 = the
-reference's 99th-percentile luminance).
+Display tone mapping (every picture here and in the report) is
+:mod:`bench.measure.tonemap`, the one PSNR and SSIM are computed on: one
+exposure per scene, from the **reference**, so all samplers are shown alike.
+Error maps show the channel mean of ``|F - A|`` on the same exposure (1.0 =
+the reference's 99th-percentile luminance).
 """
 
 from __future__ import annotations
@@ -26,9 +24,9 @@ from matplotlib.ticker import LogFormatter
 
 from oracle.errors import ConfigError
 
-from bench.measure import metrics as _metrics
 from bench.store.layout import RunLayout, slug
 from bench.measure.metrics import HIGHER_IS_BETTER, METRIC_COLUMNS, metric_label
+from bench.measure.tonemap import exposure_scale, tonemap
 from bench.run.registry import PAPER_SAMPLERS
 from bench.store.results import ok_rows, read_results
 
@@ -45,8 +43,6 @@ __all__ = [
     "stage_points",
     "metric_figure",
     "plot_run",
-    "display_exposure",
-    "tonemap",
     "abs_error",
     "error_scale",
     "find_region",
@@ -401,28 +397,6 @@ def plot_run(run_dir, *, log=False, metrics=None, x="evaluated_pct", out_dir=Non
 
 
 # -- images ----------------------------------------------------------------------------------------
-def display_exposure(reference):
-    """Exposure mapping the 99th-percentile luminance of ``reference`` (M, N, 3) to 1 (bench.measure.metrics' choice)."""
-    return float(_metrics.exposure_scale(reference))
-
-
-def tonemap(image, *, exposure):
-    """Display encoding of linear radiance, ``sRGB_OETF(clip(exposure * image, 0, 1))``; NaN shows black.
-
-    The same encoding as the PSNR and SSIM metrics (:func:`bench.measure.metrics.tonemap`).
-
-    Parameters
-    ----------
-    image : (M, N, 3) ndarray
-    exposure : float
-
-    Returns
-    -------
-    display : (M, N, 3) float32 ndarray in [0, 1]
-    """
-    return _metrics.tonemap(np.nan_to_num(np.asarray(image, np.float32)), exposure=exposure)
-
-
 def abs_error(reference, approx):
     """Channel mean of the absolute error, the quantity of the paper's Fig. 11.
 
@@ -647,7 +621,7 @@ def error_maps(run_dir, scene, checkpoint, *, seed=None, samplers=None, out_dir=
     """
     ref = load_reference(run_dir, scene)
     items = checkpoint_images(run_dir, scene, checkpoint, seed=seed, samplers=samplers)
-    exposure = display_exposure(ref)
+    exposure = exposure_scale(ref)
     errs = [abs_error(ref, it["out"]) * exposure for it in items]
     vmax = error_scale(errs)
     h, w = ref.shape[:2]
@@ -681,7 +655,7 @@ def crop_figure(reference, items, region, *, scene, checkpoint):
     fig : matplotlib.figure.Figure
     """
     r0, c0, rows, cols = _check_region(tuple(int(v) for v in region), reference.shape)
-    exposure = display_exposure(reference)
+    exposure = exposure_scale(reference)
     crop = (slice(r0, r0 + rows), slice(c0, c0 + cols))
     h, w = reference.shape[:2]
     n = len(items) + 2

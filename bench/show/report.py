@@ -24,6 +24,7 @@ from oracle.errors import ConfigError
 from bench.show import plots
 from bench.store.layout import RunLayout
 from bench.measure.metrics import HIGHER_IS_BETTER, METRIC_COLUMNS, metric_label
+from bench.measure.tonemap import exposure_scale, srgb8
 from bench.store.results import ok_rows, read_results
 
 __all__ = ["write_report", "png_data_url", "metric_table", "leaderboard_html"]
@@ -66,10 +67,6 @@ def png_data_url(image):
         image.save(buf, format="PNG", optimize=False, compress_level=6)
         data = buf.getvalue()
     return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
-
-
-def _display_u8(image, exposure):
-    return (plots.tonemap(image, exposure=exposure) * 255 + 0.5).astype(np.uint8)
 
 
 def _error_png(err, vmax):
@@ -188,7 +185,7 @@ def _plots_html(run_dir, rows, refs, scene, box_id, colors, chosen):
 
 def _viewer_data(run_dir, rows, scene, viewer_id, seed, checkpoints):
     ref = plots.load_reference(run_dir, scene)
-    exposure = plots.display_exposure(ref)
+    exposure = exposure_scale(ref)
     items, samplers, cps = {}, [], []
     for cp in plots.checkpoints_of(rows, scene):
         if checkpoints is not None and cp not in checkpoints:
@@ -208,7 +205,7 @@ def _viewer_data(run_dir, rows, scene, viewer_id, seed, checkpoints):
             r = f["row"]
             rel = r.get("rel_l1", math.nan)
             items.setdefault(f["sampler"], {})[key] = {
-                "out": png_data_url(_display_u8(f["out"], exposure)),
+                "out": png_data_url(srgb8(f["out"], exposure=exposure)),
                 "mask": png_data_url(~f["mask"]),
                 "err": _error_png(e, vmax),
                 "err_max": vmax,
@@ -226,7 +223,7 @@ def _viewer_data(run_dir, rows, scene, viewer_id, seed, checkpoints):
     default_cp = f"{plots.pick_checkpoint([float(c) for c in cps]):g}"
     default_sampler = next((s for s in samplers if default_cp in items[s]), samplers[0])
     return {
-        "name": scene, "viewer_id": viewer_id, "reference": png_data_url(_display_u8(ref, exposure)),
+        "name": scene, "viewer_id": viewer_id, "reference": png_data_url(srgb8(ref, exposure=exposure)),
         "width": w, "height": h, "display_scale": scale, "samplers": samplers, "checkpoints": cps,
         "default": {"sampler": default_sampler, "cp": default_cp if default_cp in items[default_sampler]
                     else next(iter(items[default_sampler]))},
