@@ -32,7 +32,7 @@ from bench.show import plots
 from bench.store import results
 from bench.cli import main
 from bench.measure.metrics import METRIC_COLUMNS
-from bench.show.report import metric_table, png_data_url, write_report
+from bench.show.report import leaderboard_html, metric_table, png_data_url, write_report
 
 # Debian's chromium, which .ci/setup installs; another binary can be named in DCM_BENCH_CHROMIUM.
 CHROMIUM = Path(os.environ.get("DCM_BENCH_CHROMIUM", "/usr/bin/chromium"))
@@ -129,6 +129,16 @@ def test_leaderboard_is_the_first_section(run):
     block = re.search(r'<div class="lb" data-cp="6">(.*?)</div>', page, re.S).group(1)
     assert '<tr><td class="name">dcm</td><td class=best>2</td><td>1.00</td><td>1</td>' in block
     assert re.search(r'<div class="lb" data-cp="10" hidden>', page)
+
+
+def test_shared_wins_show_two_decimals(tmp_path):
+    # Three samplers of the same quality tie on both scenes: each gets a third of every win, 2/3 in all.
+    lay = make_fake_run(tmp_path / "ties", scenes=("a", "b"), samplers=("random", "painter", "adaptive"),
+                        checkpoints=(6,))
+    block = leaderboard_html(lay.root, results.read_results(lay.results))
+    wins = re.findall(r'<tr><td class="name">\w+</td><td class=best>([^<]*)</td>', block)
+    assert wins == ["0.67", "0.67", "0.67"]
+    assert "0.666667" not in block
 
 
 def test_one_scene_has_no_leaderboard(tmp_path):

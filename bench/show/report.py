@@ -82,6 +82,11 @@ def _figure_url(fig):
     return png_data_url(buf.getvalue())
 
 
+def _wins(value):
+    """Scenes won: a whole number as such, a shared win (ties split it) with two decimals."""
+    return f"{value:.0f}" if float(value).is_integer() else f"{value:.2f}"
+
+
 def _fmt(value):
     if value is None or not math.isfinite(value):
         return ""
@@ -299,7 +304,7 @@ def leaderboard_html(run_dir, rows):
                     cells.append("<td></td><td></td><td></td>")
                     continue
                 cls = " class=best" if t.wins == best[m] else ""
-                cells.append(f"<td{cls}>{t.wins:g}</td><td>{t.mean_rank:.2f}</td><td>{_fmt(t.geomean_ratio_to_best)}</td>")
+                cells.append(f"<td{cls}>{_wins(t.wins)}</td><td>{t.mean_rank:.2f}</td><td>{_fmt(t.geomean_ratio_to_best)}</td>")
             lines.append(f'<tr><td class="name">{html.escape(s)}</td>{"".join(cells)}</tr>')
         hidden = "" if cp == shown else " hidden"
         blocks.append(f'<div class="lb" data-cp="{cp:g}"{hidden}><table class="metrics leaderboard"><thead>'
