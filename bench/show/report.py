@@ -41,6 +41,18 @@ def _template(name):
     return (resources.files("bench.show") / "templates" / name).read_text(encoding="utf-8")
 
 
+def embedded_json(value):
+    """``value`` as JSON text safe inside a ``<script>`` element.
+
+    ``<``, ``>`` and ``&`` become ``\\u003c``, ``\\u003e`` and ``\\u0026`` (the
+    same string to ``JSON.parse``), so no file or scene name can close the
+    element or open an HTML comment in it (``<!--<script>`` would make the
+    parser swallow the page's own script).
+    """
+    text = json.dumps(value, allow_nan=False)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
 def png_data_url(image):
     """A ``data:image/png;base64,...`` URL of an image.
 
@@ -416,7 +428,7 @@ def write_report(run_dir, *, output=None, seed=None, metrics=None, checkpoints=N
     nav = "".join(f'<a href="#scene-{i}">{html.escape(s)}</a>' for i, s in enumerate(scenes))
     if board:
         nav = '<a href="#leaderboard">leaderboard</a>' + nav
-    payload = json.dumps({"scenes": data}, allow_nan=False).replace("</", "<\\/")
+    payload = embedded_json({"scenes": data})
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
