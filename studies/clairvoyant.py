@@ -120,7 +120,7 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
 
 def _sampler_series(ref, checkpoints, spec, *, scale, label):
     """The runner's own scoring of ``spec`` (seed 0) at ``checkpoints``: one dict of metrics each."""
-    from bench.run.runner import run_one
+    from bench.run.single import run_one
 
     rows = run_one(ref, spec, 0, checkpoints, scene=label, scale=scale)
     bad = [r for r in rows if r["status"] != "ok"]

@@ -24,7 +24,7 @@ import dataclasses
 
 import numpy as np
 
-from bench.run.runner import run_one
+from bench.run.single import run_one
 from bench.run.sources import load_reference, output_image, scale_of, scene_source
 
 DEFAULT_SAMPLERS = ("dcm", "painter", "adaptive", "stratified", "random")

@@ -23,7 +23,7 @@ from test_runner import REPO, tiny_reference, write_exr
 
 from bench import cli
 
-from bench.run import cluster, registry, runner, sources
+from bench.run import cluster, registry, runner, single, sources
 
 from bench.store import results
 from bench.store.layout import RunLayout
@@ -140,6 +140,7 @@ def wait_for(predicate, what, *, timeout=120, proc=None):
 # -- runs --------------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cluster_rows_and_artifacts_equal_the_local_run_to_the_last_digit(tmp_path, client, tiny_exr, capfd):
     kw = dict(scenes=[str(tiny_exr)], samplers=["random", "random+linear", "stratified"], checkpoints=(5, 30, 100),
               seeds=2)
@@ -172,6 +173,7 @@ def test_cluster_rows_and_artifacts_equal_the_local_run_to_the_last_digit(tmp_pa
     assert held and all(v in ([], [digest]) for v in held.values()) and [digest] in held.values()
 
 
+@pytest.mark.slow
 def test_real_reference_same_rel_l1_as_local(tmp_path, client):
     from oracle.rendering.render import render_reference
 
@@ -187,6 +189,7 @@ def test_real_reference_same_rel_l1_as_local(tmp_path, client):
             assert a[k][m] == b[k][m], (k, m)
 
 
+@pytest.mark.slow
 def test_worker_killed_mid_run_is_retried_elsewhere_without_a_doubled_row(tmp_path, client, control, tiny_exr):
     kw = dict(scenes=[str(tiny_exr)], samplers=["random", "sleepy"], checkpoints=(5, 20), seeds=2)
     runner.run_matrix(tmp_path / "local", progress=False, **kw)
@@ -219,6 +222,7 @@ def test_worker_killed_mid_run_is_retried_elsewhere_without_a_doubled_row(tmp_pa
             assert a[k][m] == b[k][m], (k, m)
 
 
+@pytest.mark.slow
 def test_failing_run_gets_error_rows(tmp_path, client, tiny_exr):
     summary = runner.run_matrix(tmp_path, scenes=[str(tiny_exr)], samplers=["random", "broken"],
                                 checkpoints=(5, 20, 100), scheduler=client, progress=False)
@@ -230,6 +234,7 @@ def test_failing_run_gets_error_rows(tmp_path, client, tiny_exr):
     assert {rows[("random", "0", p)]["status"] for p in ("5.0", "20.0", "100.0")} == {"ok"}
 
 
+@pytest.mark.slow
 def test_killed_client_loses_no_row_and_resume_runs_only_what_is_missing(tmp_path, client, control, tiny_exr):
     (control / "hold").touch()
     out = tmp_path / "run"
@@ -254,6 +259,7 @@ def test_killed_client_loses_no_row_and_resume_runs_only_what_is_missing(tmp_pat
     assert [(r["sampler"], r["status"]) for r in after[2:]] == [("sleepy", "ok")] * 2
 
 
+@pytest.mark.slow
 def test_scheduler_file_and_dask_environment_variable(tmp_path, client, tiny_exr, monkeypatch, capsys):
     sched = tmp_path / "scheduler.json"
     sched.write_text(json.dumps({"address": client.scheduler.address}))
@@ -320,6 +326,7 @@ def _ratio(a, b):
     return rel_l1(out[0], out[1]) / np.hypot(fa, fb)
 
 
+@pytest.mark.slow
 def test_tiled_reference_on_the_cluster(tmp_path, client, cornell_local):
     from oracle.core import Reference
     from oracle.io.exr import inspect_exr, read_reference, write_reference
@@ -352,6 +359,7 @@ def test_tiled_reference_on_the_cluster(tmp_path, client, cornell_local):
     assert _ratio(cornell_local, shifted) > 2
 
 
+@pytest.mark.slow
 def test_render_command_and_run_render_missing_references_on_the_cluster(tmp_path, client, monkeypatch, capsys):
     cache = tmp_path / "cache"
     argv = ["render", "cornell", "--quality", "ci", "--spp", "4", "--scheduler", client.scheduler.address,
@@ -382,6 +390,7 @@ def test_render_command_and_run_render_missing_references_on_the_cluster(tmp_pat
     np.testing.assert_array_equal(again.radiance, local.radiance)
 
 
+@pytest.mark.slow
 def test_a_cluster_run_takes_define_and_sensor_for_its_xml_scene(tmp_path, client, monkeypatch, capsys):
     film = '<film type="hdrfilm"><rfilter type="box"/><integer name="width" value="36"/><integer name="height" value="24"/></film>'
     sensors = "".join(f'<sensor type="perspective"><transform name="to_world"><lookat origin="0, 0, {z}" target="0, 0, 0" '
@@ -402,11 +411,12 @@ def test_a_cluster_run_takes_define_and_sensor_for_its_xml_scene(tmp_path, clien
     assert json.loads(meta["defines"]) == {"r": "1.5"} and meta["tiles"]
 
 
+@pytest.mark.slow
 def test_reference_lost_with_its_only_worker_is_scattered_again(client, control, tiny_exr):
     from oracle.io.exr import read_reference
 
     ref = read_reference(tiny_exr)
-    local = runner.run_one(ref, "sleepy", 0, (5, 20), scene="tiny")
+    local = single.run_one(ref, "sleepy", 0, (5, 20), scene="tiny")
     for f in attempts(control):
         f.unlink()
     (control / "hold").touch()
@@ -433,11 +443,12 @@ def test_reference_lost_with_its_only_worker_is_scattered_again(client, control,
             assert a[m] == b[m], m
 
 
+@pytest.mark.slow
 def test_finished_run_whose_result_is_lost_with_every_worker_is_run_again(client, control, tiny_exr):
     from oracle.io.exr import read_reference
 
     ref = read_reference(tiny_exr)
-    local = {s: runner.run_one(ref, "random", s, (5, 20), scene="tiny") for s in (0, 1)}
+    local = {s: single.run_one(ref, "random", s, (5, 20), scene="tiny") for s in (0, 1)}
     got, out = [], {}
 
     def finished_on_scheduler(dask_scheduler):

@@ -6,6 +6,7 @@ import scipy.ndimage as ndi
 import trimesh
 
 from oracle.rendering import lines as L
+from oracle.rendering import render as R
 from oracle.rendering.scenes import (
     SCENES,
     Camera,
@@ -136,7 +137,7 @@ def _cube_edges(cube, cam_pos):
 @pytest.fixture(scope="module")
 def cube_lines():
     desc, cube = _cube_desc()
-    return desc, cube, L.line_buffer(desc), L.raster_ids(desc)
+    return desc, cube, R.line_buffer(desc), L.raster_ids(desc)
 
 
 def test_cube_lines_on_visible_edges_only(cube_lines):
@@ -186,11 +187,11 @@ def test_cube_lines_are_one_pixel_wide_and_connected(cube_lines):
 
 def test_crease_threshold_controls_creases(cube_lines):
     desc, _, lines, _ = cube_lines
-    outline_only = L.line_buffer(desc, crease_deg=120.0)
+    outline_only = R.line_buffer(desc, crease_deg=120.0)
     assert outline_only.sum() < lines.sum() * 0.8
     assert not (outline_only & ~ndi.binary_dilation(lines, np.ones((3, 3), bool))).any()
     with pytest.raises(ValueError, match="crease_deg"):
-        L.line_buffer(desc, crease_deg=-1)
+        R.line_buffer(desc, crease_deg=-1)
 
 
 def test_pyrender_compat_is_explicit():
@@ -216,7 +217,7 @@ def test_raster_ids_match_mitsuba_centre_rays(name):
     agree = np.mean(ras == rt_ids)
     assert agree >= 0.99, f"{name}: rasterized and ray-cast ids agree on {agree:.4f} of pixels"
     # Lines exist, and object boundaries in the ray-cast image are mostly on or next to a line.
-    lines = L.line_buffer(desc)
+    lines = R.line_buffer(desc)
     edge = (rt_ids[:, 1:] != rt_ids[:, :-1])
     near = ndi.binary_dilation(lines, np.ones((3, 3), bool))
     assert np.mean(near[:, 1:][edge]) > 0.95

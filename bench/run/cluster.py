@@ -4,7 +4,7 @@ The client (``dcm-bench run --scheduler ADDRESS``) does everything that
 touches the run directory; workers need no shared filesystem. Each
 reference is scattered once to the workers: a worker that runs a task of
 that scene fetches it (from the client or from a peer) and keeps it for the
-scene's other tasks. A task runs :func:`bench.run.runner.run_one` on the worker,
+scene's other tasks. A task runs :func:`bench.run.single.run_one` on the worker,
 writes its artifacts to a temporary directory there, and returns its rows
 and the artifact files' bytes; the client writes the files, then appends the
 rows to ``results.csv`` as each run finishes. So a killed client loses no
@@ -27,6 +27,11 @@ from concurrent.futures import CancelledError
 from pathlib import Path
 
 from oracle.errors import ConfigError
+from oracle.io.files import atomic_path
+
+from bench.run.single import run_one
+from bench.run.sources import output_image, scale_of
+from bench.store.layout import RunLayout
 
 __all__ = ["ENV_ADDRESS", "scheduler_from_env", "connect", "worker_count", "run_remote", "run_on_cluster"]
 
@@ -137,7 +142,7 @@ def run_remote(reference, digest, spec, seed, checkpoints, scene, quality):
         ``reference.digest()``, computed by the client: the key of the
         worker's filtered-reference cache.
     spec, seed, checkpoints, scene, quality
-        As in :func:`bench.run.runner.run_one`.
+        As in :func:`bench.run.single.run_one`.
 
     Returns
     -------
@@ -145,10 +150,6 @@ def run_remote(reference, digest, spec, seed, checkpoints, scene, quality):
     files : dict of str to bytes
         Artifact files by path relative to the run directory.
     """
-    from bench.store.layout import RunLayout
-    from bench.run.runner import run_one
-    from bench.run.sources import output_image, scale_of
-
     if digest not in _FILTERED:
         scale = scale_of(reference)
         _FILTERED.clear()  # one scene at a time keeps a worker's memory flat
@@ -166,8 +167,6 @@ def run_remote(reference, digest, spec, seed, checkpoints, scene, quality):
 
 def write_files(root, files):
     """Write a task's artifact files under run directory ``root``, each atomically."""
-    from oracle.io.files import atomic_path
-
     root = Path(root).resolve()
     for rel, data in files.items():
         path = (root / rel).resolve()

@@ -13,12 +13,9 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import errno
-import json
 import multiprocessing
 import os
 import shlex
-import shutil
 import socket
 import subprocess
 import sys
@@ -27,27 +24,24 @@ from pathlib import Path
 
 import numpy as np
 
-from oracle.core import PixelOracle, Reference
-from oracle.errors import ConfigError, DcmBenchError, SamplerError, SceneError
+from oracle.core import Reference
+from oracle.errors import ConfigError, SamplerError
 from oracle.io.files import (
     atomic_save_npz,
-    atomic_write_text,
     now_iso,
     versions,
 )
 
 from bench.run import registry
-from bench.run.cluster import run_on_cluster, write_files
+from bench.run.cluster import connect, run_on_cluster, write_files
 from bench.run.config import parse_checkpoints, parse_seeds
+from bench.run.single import run_one
 from bench.store.layout import RunLayout
-from bench.measure.metrics import compute_metrics, rel_l1, rel_l2
 from bench.run.sources import SceneSource, load_reference, output_image, reference_floor, scale_of, scene_source
 from bench.store.results import (
     COLUMNS,
-    RowsNotWritten,
     append_rows,
     check_header,
-    check_outputs,
     completed_runs,
     update_json,
 )
@@ -55,7 +49,6 @@ from bench.store.results import (
 __all__ = [
     "RunSummary",
     "parse_specs",
-    "run_one",
     "run_matrix",
 ]
 
@@ -76,140 +69,6 @@ def parse_specs(samplers):
     if not out:
         raise ConfigError("samplers: expected at least one sampler spec")
     return list(dict.fromkeys(out))
-
-
-# -- one run -----------------------------------------------------------------------------------------------------
-
-
-def _params_json(spec):
-    params = dict(spec.params)
-    if spec.reconstructor and spec.recon_params:
-        params["+" + spec.reconstructor] = dict(spec.recon_params)
-    return json.dumps(params, sort_keys=True, default=str)
-
-
-def _stage_of(sampler):
-    for obj in (sampler, getattr(sampler, "inner", None)):
-        stage = getattr(obj, "stage", None)
-        if stage is not None:
-            return str(stage)
-    return ""
-
-
-def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=None, reference_out=None, scale=None,
-            on_checkpoint=None):
-    """Run one sampler spec on one reference and score it at every checkpoint.
-
-    Parameters
-    ----------
-    reference : Reference
-        Finite work-image reference.
-    spec : str or registry.Spec
-    seed : int
-    checkpoints : sequence of float
-        Percentages in (0, 100]; the run goes once to the largest.
-    scene : str
-        Label written in the ``scene`` column.
-    quality : str, optional
-        Written in the ``quality`` column.
-    layout : RunLayout, optional
-        Where to write the checkpoint artifacts and ``stages.json``; none if omitted.
-    reference_out : (h, w, 3) float32 ndarray, optional
-        The filtered reference, if already computed.
-    scale : int, optional
-        Filter-down factor; default the reference's ``meta["scale"]`` (3).
-    on_checkpoint : callable, optional
-        Called with each checkpoint percentage once it is scored (progress display).
-
-    Returns
-    -------
-    rows : list of dict
-        One per checkpoint, keyed by :data:`COLUMNS`. A failure does not
-        raise: checkpoints after it get ``status="error"`` rows.
-    """
-    checkpoints = parse_checkpoints(checkpoints)
-    scale = scale_of(reference) if scale is None else int(scale)
-    if reference_out is None:
-        reference_out = output_image(reference.radiance, scale=scale)
-    h, w = reference.shape
-    n_pix = h * w
-    base = {c: "" for c in COLUMNS}
-    base.update(scene=scene, seed=int(seed), quality=quality, work_height=h, work_width=w)
-    rows = []
-    sampler_s = oracle_s = 0.0
-    spec_text = str(spec)
-    t_start = time.perf_counter()
-    sampler = None
-    try:
-        spec = registry.parse_spec(spec)
-        spec_text = spec.text
-        base.update(sampler=spec_text, params=_params_json(spec))
-        oracle = PixelOracle(reference)
-        sampler = registry.make_sampler(spec)
-        sampler.bind(oracle, seed=int(seed))
-        sampler_s += time.perf_counter() - t_start - oracle.time_s
-        oracle_s = oracle.time_s
-        for pct in checkpoints:
-            target = n_pix if pct >= 100 else min(n_pix, max(1, int(round(pct / 100 * n_pix))))
-            o0, t0 = oracle.time_s, time.perf_counter()
-            sampler.run_to(target)
-            d_oracle = oracle.time_s - o0
-            sampler_s += time.perf_counter() - t0 - d_oracle
-            oracle_s += d_oracle
-            if pct >= 100 and not sampler.finished:
-                raise RuntimeError(
-                    f"{spec_text} stopped at {oracle.n_evaluated} of {n_pix} pixels without finishing "
-                    "(the 100% checkpoint requires a finished sampler)"
-                )
-            t0 = time.perf_counter()
-            work = sampler.reconstruct()
-            reconstruct_s = time.perf_counter() - t0
-            if work.shape != reference.radiance.shape:
-                raise ValueError(f"{spec_text}: reconstruct() returned shape {work.shape}, "
-                                 f"expected {reference.radiance.shape}")
-            if not np.isfinite(work).all():
-                raise ValueError(f"{spec_text}: reconstruct() returned non-finite values")
-            out = output_image(work, scale=scale)
-            row = dict(base)
-            row.update(compute_metrics(reference_out, out))
-            row.update(
-                checkpoint_pct=pct,
-                evaluated_pct=100.0 * oracle.n_evaluated / n_pix,
-                n_evaluated=oracle.n_evaluated,
-                n_requests=oracle.n_requests,
-                n_samples=oracle.n_samples,
-                rel_l1_work=rel_l1(reference.radiance, work),
-                rel_l2_work=rel_l2(reference.radiance, work),
-                sampler_s=sampler_s,
-                reconstruct_s=reconstruct_s,
-                oracle_s=oracle_s,
-                stage=_stage_of(sampler),
-                notes="; ".join(map(str, sampler.notes)),
-                status="ok",
-            )
-            if layout is not None:
-                atomic_save_npz(layout.checkpoint_npz(scene, spec_text, seed, pct), out=out,
-                                 mask=np.packbits(oracle.mask.ravel()), work_shape=np.array([h, w]))
-            row["wall_s"] = time.perf_counter() - t_start
-            rows.append(row)
-            if on_checkpoint is not None:
-                on_checkpoint(pct)
-        if layout is not None:
-            marks = {str(k): int(v) for k, v in dict(sampler.stage_marks).items()}
-            atomic_write_text(layout.stages_json(scene, spec_text, seed), json.dumps(marks, indent=1))
-    except Exception as exc:  # a failing sampler must not stop the matrix: it becomes error rows
-        done = {r["checkpoint_pct"] for r in rows}
-        message = f"{type(exc).__name__}: {exc}".replace("\n", " ")
-        for pct in checkpoints:
-            if pct in done:
-                continue
-            row = dict(base)
-            row.update(sampler=spec_text, checkpoint_pct=pct, status="error", error=message,
-                       wall_s=time.perf_counter() - t_start)
-            if sampler is not None:
-                row["notes"] = "; ".join(map(str, sampler.notes))
-            rows.append(row)
-    return rows
 
 
 # -- manifest and references.json ---------------------------------------------------------------------------------
@@ -257,63 +116,17 @@ def _run_task(task):
                    layout=RunLayout(root), reference_out=ref_out, scale=scale)
 
 
-def _first_missing(path):
-    """The outermost folder of ``path`` that does not exist yet (None if ``path`` exists)."""
-    path = Path(path).absolute()
-    missing = None
-    while not path.exists() and path != path.parent:
-        missing, path = path, path.parent
-    return missing
-
-
-def _check_writable(root, scenes=()):
+def _check_writable(root):
     root = Path(root)
-    if root.exists() and not root.is_dir():
-        raise ConfigError(f"output path {str(root)!r} is a file, not a directory")
     try:
         root.mkdir(parents=True, exist_ok=True)
+        probe = root / f".write-test.{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
     except OSError as exc:
-        why = exc.strerror or str(exc)
-        above = next((p for p in root.parents if p.exists()), None)
-        if above is not None and not above.is_dir():
-            why = f"{str(above)!r} is a file, not a directory"
-        raise ConfigError(f"output directory {str(root)!r} is not writable: {why}") from None
-    # Every file the run will write, before any work: a read-only results.csv found after the last run
-    # would cost all of it.
-    check_outputs(root, scenes)
-
-
-_FULL_OR_READ_ONLY = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM)
-
-
-def _remove_made(root, created):
-    """Remove run directory ``root`` and the empty folders above it up to ``created``, if this call made them
-    and no row reached it."""
-    root = Path(root).absolute()
-    if created is None or (root / "results.csv").exists():
-        return
-    shutil.rmtree(root, ignore_errors=True)
-    for folder in root.parents:
-        if not folder.is_relative_to(created):
-            break
-        try:
-            folder.rmdir()
-        except OSError:
-            break  # not empty: another run's, keep it
-
-
-# Below this many output pixels a side, SSIM has no window (and the other metrics little meaning).
-_MIN_OUTPUT_SIDE = 3
-
-
-def _check_scorable(label, work_shape, out_shape, scale):
-    if min(out_shape[:2]) >= _MIN_OUTPUT_SIDE:
-        return
-    h, w = work_shape
-    n = _MIN_OUTPUT_SIDE
-    need = f"{n}x{n} pixels" if scale == 1 else (f"{n}x{n} output pixels (a {n * scale}x{n * scale} work image "
-                                                 f"at filter-down scale {scale})")
-    raise SceneError(f"scene {label!r}: its {h}x{w} image is too small to score; the metrics need at least {need}")
+        raise ConfigError(f"output directory {str(root)!r} is not writable: {exc.strerror or exc}") from None
+    if not root.is_dir():
+        raise ConfigError(f"output path {str(root)!r} is not a directory")
 
 
 def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="default", jobs=1, resume=False,
@@ -377,33 +190,18 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     if dupes:
         raise ConfigError(f"scenes: two scenes share the label(s) {', '.join(dupes)}; rename a file")
     layout = RunLayout(out_dir)
-    created = _first_missing(layout.root)
+    _check_writable(layout.root)
+    check_header(layout.results)
+    show = sys.stderr.isatty() if progress is None else bool(progress)
     client, own_client = None, False
+    if scheduler is not None or scheduler_file is not None:
+        if scheduler is not None and not isinstance(scheduler, (str, Path)):
+            client = scheduler
+        else:
+            client, own_client = connect(scheduler, scheduler_file=scheduler_file), True
     try:
-        _check_writable(layout.root, labels)
-        check_header(layout.results)
-        show = sys.stderr.isatty() if progress is None else bool(progress)
-        if scheduler is not None or scheduler_file is not None:
-            from bench.run.cluster import connect
-
-            if scheduler is not None and not isinstance(scheduler, (str, Path)):
-                client = scheduler
-            else:
-                client, own_client = connect(scheduler, scheduler_file=scheduler_file), True
         return _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, jobs, resume, show,
                            command, matrix_name, config, client)
-    except OSError as exc:
-        if exc.errno not in _FULL_OR_READ_ONLY:
-            raise
-        # A disk that fills, or turns read-only, while the run sets up or ends: the user's to mend, not a bug.
-        _remove_made(layout.root, created)
-        raise ConfigError(f"{exc.filename or layout.root}: {exc.strerror}") from None
-    except DcmBenchError as exc:
-        # A refusal before any row (a scene too small, a header the reader refuses) leaves no folder behind
-        # that this call made.
-        if not isinstance(exc, RowsNotWritten):
-            _remove_made(layout.root, created)
-        raise
     finally:
         if own_client:
             client.close()
@@ -419,7 +217,6 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
         ref, path = load_reference(src, progress=show, client=client)
         scale = scale_of(ref)
         ref_out = output_image(ref.radiance, scale=scale)
-        _check_scorable(src.label, ref.shape, ref_out.shape, scale)
         floor = reference_floor(ref, scale=scale, ref_out=ref_out)
         loaded[src.label] = (src, ref, path, ref_out, scale, floor)
         layout.scene_dir(src.label).mkdir(parents=True, exist_ok=True)
@@ -549,12 +346,7 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
     finally:
         bar.close()
         end = now_iso()
-        try:
-            update_json(layout.manifest, lambda m: _finish_manifest(m, invocation["invocation"], end, status))
-        except OSError:
-            # The disk that refused the rows refuses this too; the error on its way says where the rows are.
-            if status == "complete":
-                raise
+        update_json(layout.manifest, lambda m: _finish_manifest(m, invocation["invocation"], end, status))
     return RunSummary(layout.root, len(tasks), skipped, len(failures), failures)
 
 

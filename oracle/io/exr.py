@@ -50,6 +50,7 @@ import numpy as np
 from ..core import Reference
 from .exr_header import MAX_VALUES, ChannelSpec, ExrError, PartHeader, read_header
 from .files import atomic_path, json_default
+from .yca import yca_to_rgb
 
 __all__ = [
     "ExrError",
@@ -319,8 +320,6 @@ def _radiance(loaded):
 def _convert_radiance(loaded):
     a = loaded.arrays
     if loaded.rgb_names == _YCA:
-        from .yca import yca_to_rgb
-
         chroma = loaded.part.attributes.get("chromaticities")
         x0, y0 = loaded.part.data_window[0], loaded.part.data_window[1]
         try:

@@ -28,7 +28,7 @@ import trimesh
 
 from . import _pyrender_compat
 
-__all__ = ["LINES_VERSION", "smooth_patches", "rasterize", "raster_ids", "line_buffer", "lines_from_buffers"]
+__all__ = ["LINES_VERSION", "smooth_patches", "rasterize", "raster_ids", "lines_from_buffers"]
 
 # Bump when the line definition changes: it is part of the reference cache key.
 LINES_VERSION = 1
@@ -252,33 +252,3 @@ def _drop_step_corners(lines):
         corner = out & vert & horiz & ~at(dr, dc) & ~at(-dr, 0) & ~at(0, -dc) & ~at(-dr, -dc)
         out &= ~corner
     return out
-
-
-def line_buffer(desc, work_shape=None, *, crease_deg=30.0):
-    """Visible feature lines of ``desc``: object boundaries, silhouettes, creases, polygon boundaries.
-
-    Parameters
-    ----------
-    desc : SceneDesc
-    work_shape : (2,) tuple of int, optional
-        Default ``desc.work_shape``.
-    crease_deg : float
-        Edges whose faces' normals differ by more than this are creases.
-
-    Returns
-    -------
-    lines : (H, W) bool ndarray
-    """
-    if not 0.0 <= float(crease_deg) <= 180.0:
-        raise ValueError(f"crease_deg must be in [0, 180] degrees, got {crease_deg!r}")
-    if getattr(desc, "fallback", ()):
-        # Some objects are ray-traced for lines: cast the pixel-centre rays the reference uses.
-        from .agreement import scene_lines
-        from .render import make_sensor, primary_hits, to_mitsuba
-
-        shape = tuple(desc.work_shape if work_shape is None else work_shape)
-        scene, table = to_mitsuba(desc)
-        ids, depth, _ = primary_hits(scene, make_sensor(desc, shape), table, shape)
-        return scene_lines(desc, shape, ids, depth, crease_deg=crease_deg)[0]
-    patches, _, depth = rasterize(desc, work_shape, crease_deg=crease_deg)
-    return lines_from_buffers(patches, depth)

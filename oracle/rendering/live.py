@@ -18,6 +18,9 @@ import numpy as np
 from ..core import BudgetExceeded, OracleError, PixelOracle, Reference
 from ..io.files import atomic_save_npz
 from ..stats import LUMA_709_F64, ci_half_width, derive_seed, doubling_levels
+from . import render
+from .render import line_buffer
+from .scenes import resolve_quality
 from .variant import renderer_version
 
 __all__ = ["LiveMitsubaOracle", "primary_ids", "trace_pixels", "scene_parts"]
@@ -270,9 +273,6 @@ def scene_parts(scene, *, quality="default", work_shape=None):
         ``scene.shapes()`` index + 1 -> object id.
     desc : SceneDesc
     """
-    from . import render
-    from .scenes import resolve_quality
-
     resolve_quality(quality)  # a bad preset name fails here, before any loading
     desc = render.resolve_scene(scene, work_shape=work_shape, quality=quality)
     shape = tuple(desc.work_shape)
@@ -426,8 +426,6 @@ class LiveMitsubaOracle(PixelOracle):
         shape = tuple(desc.work_shape)
         lines = None
         if with_lines:
-            from .lines import line_buffer
-
             lines = line_buffer(desc, shape)
         meta = {"scene": desc.name, "work_shape": f"{shape[0]}x{shape[1]}", **kwargs.pop("meta", {})}
         return cls(mscene, sensor=sensor, integrator=integrator, id_table=table, lines=lines, meta=meta, **kwargs)

@@ -20,20 +20,23 @@ import numpy as np
 
 from ..core import Reference
 from ..errors import SceneError
+from ..io.cache import cached_reference
 from ..stats import derive_seed
+from .agreement import agreement, scene_lines
+from .lines import LINES_VERSION, lines_from_buffers, rasterize
 from .scenes import (
     SCENE_VERSION,
     SCENES,
     SceneDesc,
     build_scene,
-    load_xml,
     resolve_quality,
 )
 from .variant import renderer_version, variant
+from .xml_scene import load_xml, xml_sensor
 
 __all__ = ["spp_passes", "scene_integrator", "assemble_reference",
            "to_mitsuba", "make_sensor", "render_reference", "get_reference",
-           "resolve_scene", "primary_hits", "reference_key"]
+           "resolve_scene", "primary_hits", "reference_key", "line_buffer"]
 
 
 def resolve_scene(scene, *, work_shape=None, quality="default", defines=None, sensor=None):
@@ -133,8 +136,6 @@ def make_sensor(desc, work_shape, *, sampler="ldsampler", crop=None):
     import mitsuba as mi
 
     if getattr(desc, "sensor_dict", None) is not None:
-        from .xml_scene import xml_sensor
-
         return xml_sensor(desc, work_shape, sampler=sampler, crop=crop)
     h, w = work_shape
     cam = desc.camera
@@ -312,8 +313,6 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
     variant()
     import mitsuba as mi
 
-    from .agreement import scene_lines
-
     mscene, table = to_mitsuba(desc)
     integ = scene_integrator(desc, mscene)
     sensor = make_sensor(desc, shape)
@@ -369,8 +368,6 @@ def assemble_reference(desc, halves, *, ids, depth, normal, lines, raster, spp, 
         **(extra or {}),
     }
     if desc.xml_path is not None:
-        from .agreement import agreement
-
         fig = agreement(raster, ids, lines, depth, normal, fallback=desc.fallback)
         meta["id_agreement"] = f"{fig['id_agreement']:.6f}"
         if fig["lines_on_discontinuity"] is not None:
@@ -386,8 +383,6 @@ def assemble_reference(desc, halves, *, ids, depth, normal, lines, raster, spp, 
 
 def reference_key(scene, *, quality="default", spp=None, seed=0, work_shape=None, defines=None, sensor=None):
     """The cache key of a reference: everything that affects its pixels."""
-    from .lines import LINES_VERSION
-
     preset = resolve_quality(quality)
     desc = resolve_scene(scene, work_shape=work_shape, quality=quality, defines=defines, sensor=sensor)
     key = {
@@ -421,8 +416,6 @@ def get_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None
     path : Path
         The cached EXR file.
     """
-    from ..io.cache import cached_reference
-
     # Resolved once: loading an XML scene parses it, tessellates its shapes and hashes its files.
     desc = resolve_scene(scene, work_shape=work_shape, quality=quality, defines=defines, sensor=sensor)
     key = reference_key(desc, quality=quality, spp=spp, seed=seed, work_shape=work_shape)
@@ -433,3 +426,29 @@ def get_reference(scene, *, quality="default", spp=None, seed=0, work_shape=None
 
     return cached_reference(key, produce, cache_dir=cache_dir)
 
+
+def line_buffer(desc, work_shape=None, *, crease_deg=30.0):
+    """Visible feature lines of ``desc``: object boundaries, silhouettes, creases, polygon boundaries.
+
+    Parameters
+    ----------
+    desc : SceneDesc
+    work_shape : (2,) tuple of int, optional
+        Default ``desc.work_shape``.
+    crease_deg : float
+        Edges whose faces' normals differ by more than this are creases.
+
+    Returns
+    -------
+    lines : (H, W) bool ndarray
+    """
+    if not 0.0 <= float(crease_deg) <= 180.0:
+        raise ValueError(f"crease_deg must be in [0, 180] degrees, got {crease_deg!r}")
+    if getattr(desc, "fallback", ()):
+        # Some objects are ray-traced for lines: cast the pixel-centre rays the reference uses.
+        shape = tuple(desc.work_shape if work_shape is None else work_shape)
+        scene, table = to_mitsuba(desc)
+        ids, depth, _ = primary_hits(scene, make_sensor(desc, shape), table, shape)
+        return scene_lines(desc, shape, ids, depth, crease_deg=crease_deg)[0]
+    patches, _, depth = rasterize(desc, work_shape, crease_deg=crease_deg)
+    return lines_from_buffers(patches, depth)

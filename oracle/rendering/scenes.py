@@ -29,7 +29,6 @@ __all__ = [
     "SceneDesc",
     "scene_info",
     "build_scene",
-    "load_xml",
     "resolve_quality",
 ]
 
@@ -578,14 +577,3 @@ def build_scene(name, *, work_shape=None):
         raise SceneError(f"unknown scene {name!r}; valid scenes: {', '.join(SCENES)}")
     shape = _check_work_shape(QUALITY["default"]["work_shape"] if work_shape is None else work_shape)
     return _BUILDERS[name](shape)
-
-
-def load_xml(path, *, work_shape=None, pixels=None, sensor=None, defines=None):
-    """Describe a user's Mitsuba 3 XML scene; see :func:`oracle.rendering.xml_scene.load_xml`.
-
-    Without ``work_shape`` and ``pixels`` the work shape is the film's own
-    size rounded to multiples of 3.
-    """
-    from .xml_scene import load_xml as _load
-
-    return _load(path, work_shape=work_shape, pixels=pixels, sensor=sensor, defines=defines)

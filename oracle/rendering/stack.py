@@ -9,8 +9,9 @@ import numpy as np
 
 from ..noisy import NoisyStack
 from ..stats import derive_seed
+from . import render
 from .live import primary_ids, scene_parts
-from .variant import renderer_version
+from .variant import renderer_version, variant
 
 __all__ = ["render_stack"]
 
@@ -44,8 +45,6 @@ def _load_mitsuba(scene, work_shape):
 
     if isinstance(scene, dict):
         if mi.variant() is None:
-            from .variant import variant
-
             variant()
         scene = mi.load_dict(_prepare_dict(scene, work_shape), optimize=False)
     if not isinstance(scene, mi.Scene):
@@ -103,8 +102,6 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
             raise ValueError(f"{name} must be >= 1, got {v}")
     named = not (isinstance(scene, dict) or (mi.variant() is not None and isinstance(scene, mi.Scene)))
     if named:
-        from . import render
-
         mscene, sensor, integrator, table, desc = scene_parts(scene, quality=quality, work_shape=work_shape)
         work_shape = tuple(desc.work_shape)
     else:

@@ -24,8 +24,22 @@ import sys
 import numpy as np
 
 from ..errors import SceneError
+from ..io.cache import cache_paths, cached_reference
+from ..io.exr import ExrError, read_reference
 from ..stats import derive_seed
+from .agreement import scene_lines
+from .render import (
+    assemble_reference,
+    make_sensor,
+    primary_hits,
+    reference_key,
+    resolve_scene,
+    scene_integrator,
+    spp_passes,
+    to_mitsuba,
+)
 from .scenes import resolve_quality
+from .variant import variant
 
 __all__ = ["DEFAULT_TILE", "parse_tile", "tile_windows", "render_tile", "render_hits", "assemble",
            "render_reference_tiled", "get_reference_tiled", "tiled_key"]
@@ -82,9 +96,6 @@ _SCENES: dict = {}
 
 def _loaded(scene, shape, defines=None, sensor=None):
     """The Mitsuba scene, integrator and description, loaded once per process (tiles of one scene share it)."""
-    from .render import resolve_scene, scene_integrator, to_mitsuba
-    from .variant import variant
-
     key = (str(scene), tuple(shape), tuple(sorted((defines or {}).items())), sensor)
     if key not in _SCENES:
         variant()
@@ -122,8 +133,6 @@ def render_tile(scene, window, *, quality="default", spp=None, seed=0, work_shap
     -------
     halves : (2, rows, cols, 3) float32 ndarray
     """
-    from .render import make_sensor, spp_passes
-
     _, shape, total = _settings(quality, spp, work_shape)
     desc, mscene, _, integ = _loaded(scene, shape, defines, sensor)
     import mitsuba as mi
@@ -157,9 +166,6 @@ def render_hits(scene, *, quality="default", work_shape=None, defines=None, sens
     raster : (H, W) uint32 ndarray
         pyrender's ids, for the agreement figures of an XML scene.
     """
-    from .agreement import scene_lines
-    from .render import make_sensor, primary_hits
-
     _, shape, _ = _settings(quality, 2, work_shape)
     desc, mscene, table, _ = _loaded(scene, shape, defines, sensor)
     shape = tuple(desc.work_shape)
@@ -224,8 +230,6 @@ def render_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_s
     """
     from tqdm import tqdm
 
-    from .render import assemble_reference, resolve_scene
-
     preset, shape, total = _settings(quality, spp, work_shape)
     seed = int(seed)
     if seed < 0:
@@ -285,8 +289,6 @@ def _workers(client):
 def tiled_key(scene, *, quality="default", spp=None, seed=0, work_shape=None, tile=DEFAULT_TILE, defines=None,
               sensor=None):
     """The cache key of a tiled reference: the local key plus the tile layout (it changes the pixels)."""
-    from .render import reference_key
-
     return _with_tiles(reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape,
                                      defines=defines, sensor=sensor), tile)
 
@@ -310,10 +312,6 @@ def get_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_shap
     path : Path
         The cached EXR file.
     """
-    from ..io.cache import cache_paths, cached_reference
-    from ..io.exr import ExrError, read_reference
-    from .render import reference_key
-
     xml = dict(defines=defines, sensor=sensor)
     # one key (resolving an XML scene parses it): the local render's, and the tiled one is it plus the tiles
     local_key = reference_key(scene, quality=quality, spp=spp, seed=seed, work_shape=work_shape, **xml)

@@ -36,6 +36,8 @@ import numpy as np
 
 from ..errors import SceneError
 from . import tessellate as tess
+from .scenes import Camera, SceneDesc, SceneObject
+from .variant import variant
 
 __all__ = ["load_xml", "work_shape_for", "parse_size", "parse_defines", "xml_sensor", "FALLBACK_NOTE"]
 
@@ -386,9 +388,6 @@ def load_xml(path, *, work_shape=None, pixels=None, sensor=None, defines=None):
         Missing file, parse error, no sensor, a bad sensor index, a scene
         the variant cannot run.
     """
-    from .scenes import Camera, SceneDesc, SceneObject
-    from .variant import variant
-
     path = Path(path)
     if not path.is_file():
         raise SceneError(f"scene file {path} does not exist")

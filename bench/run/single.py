@@ -1,0 +1,157 @@
+"""One run: a sampler spec bound to a counting oracle on one reference, stepped once to its last checkpoint.
+
+The reconstruction is scored at every checkpoint on the way (the rows of
+``results.csv``, keyed by :data:`bench.store.results.COLUMNS`). The runner
+calls it for each (scene, spec, seed) of a matrix, in-process, in a worker
+process or on a cluster worker (:mod:`bench.run.cluster`); the studies call it
+directly.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from oracle.core import PixelOracle
+from oracle.io.files import atomic_save_npz, atomic_write_text
+
+from bench.measure.metrics import compute_metrics, rel_l1, rel_l2
+from bench.run import registry
+from bench.run.config import parse_checkpoints
+from bench.run.sources import output_image, scale_of
+from bench.store.results import COLUMNS
+
+__all__ = ["run_one"]
+
+
+def _params_json(spec):
+    params = dict(spec.params)
+    if spec.reconstructor and spec.recon_params:
+        params["+" + spec.reconstructor] = dict(spec.recon_params)
+    return json.dumps(params, sort_keys=True, default=str)
+
+
+def _stage_of(sampler):
+    for obj in (sampler, getattr(sampler, "inner", None)):
+        stage = getattr(obj, "stage", None)
+        if stage is not None:
+            return str(stage)
+    return ""
+
+
+def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=None, reference_out=None, scale=None,
+            on_checkpoint=None):
+    """Run one sampler spec on one reference and score it at every checkpoint.
+
+    Parameters
+    ----------
+    reference : Reference
+        Finite work-image reference.
+    spec : str or registry.Spec
+    seed : int
+    checkpoints : sequence of float
+        Percentages in (0, 100]; the run goes once to the largest.
+    scene : str
+        Label written in the ``scene`` column.
+    quality : str, optional
+        Written in the ``quality`` column.
+    layout : RunLayout, optional
+        Where to write the checkpoint artifacts and ``stages.json``; none if omitted.
+    reference_out : (h, w, 3) float32 ndarray, optional
+        The filtered reference, if already computed.
+    scale : int, optional
+        Filter-down factor; default the reference's ``meta["scale"]`` (3).
+    on_checkpoint : callable, optional
+        Called with each checkpoint percentage once it is scored (progress display).
+
+    Returns
+    -------
+    rows : list of dict
+        One per checkpoint, keyed by :data:`COLUMNS`. A failure does not
+        raise: checkpoints after it get ``status="error"`` rows.
+    """
+    checkpoints = parse_checkpoints(checkpoints)
+    scale = scale_of(reference) if scale is None else int(scale)
+    if reference_out is None:
+        reference_out = output_image(reference.radiance, scale=scale)
+    h, w = reference.shape
+    n_pix = h * w
+    base = {c: "" for c in COLUMNS}
+    base.update(scene=scene, seed=int(seed), quality=quality, work_height=h, work_width=w)
+    rows = []
+    sampler_s = oracle_s = 0.0
+    spec_text = str(spec)
+    t_start = time.perf_counter()
+    sampler = None
+    try:
+        spec = registry.parse_spec(spec)
+        spec_text = spec.text
+        base.update(sampler=spec_text, params=_params_json(spec))
+        oracle = PixelOracle(reference)
+        sampler = registry.make_sampler(spec)
+        sampler.bind(oracle, seed=int(seed))
+        sampler_s += time.perf_counter() - t_start - oracle.time_s
+        oracle_s = oracle.time_s
+        for pct in checkpoints:
+            target = n_pix if pct >= 100 else min(n_pix, max(1, int(round(pct / 100 * n_pix))))
+            o0, t0 = oracle.time_s, time.perf_counter()
+            sampler.run_to(target)
+            d_oracle = oracle.time_s - o0
+            sampler_s += time.perf_counter() - t0 - d_oracle
+            oracle_s += d_oracle
+            if pct >= 100 and not sampler.finished:
+                raise RuntimeError(
+                    f"{spec_text} stopped at {oracle.n_evaluated} of {n_pix} pixels without finishing "
+                    "(the 100% checkpoint requires a finished sampler)"
+                )
+            t0 = time.perf_counter()
+            work = sampler.reconstruct()
+            reconstruct_s = time.perf_counter() - t0
+            if work.shape != reference.radiance.shape:
+                raise ValueError(f"{spec_text}: reconstruct() returned shape {work.shape}, "
+                                 f"expected {reference.radiance.shape}")
+            if not np.isfinite(work).all():
+                raise ValueError(f"{spec_text}: reconstruct() returned non-finite values")
+            out = output_image(work, scale=scale)
+            row = dict(base)
+            row.update(compute_metrics(reference_out, out))
+            row.update(
+                checkpoint_pct=pct,
+                evaluated_pct=100.0 * oracle.n_evaluated / n_pix,
+                n_evaluated=oracle.n_evaluated,
+                n_requests=oracle.n_requests,
+                n_samples=oracle.n_samples,
+                rel_l1_work=rel_l1(reference.radiance, work),
+                rel_l2_work=rel_l2(reference.radiance, work),
+                sampler_s=sampler_s,
+                reconstruct_s=reconstruct_s,
+                oracle_s=oracle_s,
+                stage=_stage_of(sampler),
+                notes="; ".join(map(str, sampler.notes)),
+                status="ok",
+            )
+            if layout is not None:
+                atomic_save_npz(layout.checkpoint_npz(scene, spec_text, seed, pct), out=out,
+                                 mask=np.packbits(oracle.mask.ravel()), work_shape=np.array([h, w]))
+            row["wall_s"] = time.perf_counter() - t_start
+            rows.append(row)
+            if on_checkpoint is not None:
+                on_checkpoint(pct)
+        if layout is not None:
+            marks = {str(k): int(v) for k, v in dict(sampler.stage_marks).items()}
+            atomic_write_text(layout.stages_json(scene, spec_text, seed), json.dumps(marks, indent=1))
+    except Exception as exc:  # a failing sampler must not stop the matrix: it becomes error rows
+        done = {r["checkpoint_pct"] for r in rows}
+        message = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+        for pct in checkpoints:
+            if pct in done:
+                continue
+            row = dict(base)
+            row.update(sampler=spec_text, checkpoint_pct=pct, status="error", error=message,
+                       wall_s=time.perf_counter() - t_start)
+            if sampler is not None:
+                row["notes"] = "; ".join(map(str, sampler.notes))
+            rows.append(row)
+    return rows
