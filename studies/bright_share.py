@@ -26,6 +26,8 @@ import numpy as np
 
 from oracle.errors import ConfigError
 
+from bench.store import rundir
+
 __all__ = ["bright_share", "main"]
 
 
@@ -85,8 +87,6 @@ def bright_share(reference, approximations, *, top=1.0, by="luminance"):
 
 
 def main(argv=None):
-    from bench.show import plots
-
     p = argparse.ArgumentParser(prog="python -m studies.bright_share", description=__doc__.split("\n")[0])
     p.add_argument("run_dir", metavar="RUN_DIR")
     p.add_argument("--scene", required=True)
@@ -97,8 +97,8 @@ def main(argv=None):
     p.add_argument("--format", choices=("text", "markdown"), default="text")
     args = p.parse_args(argv)
     try:
-        ref = plots.load_reference(args.run_dir, args.scene)
-        found = plots.checkpoint_images(args.run_dir, args.scene, args.checkpoint)
+        ref = rundir.load_reference(args.run_dir, args.scene)
+        found = rundir.checkpoint_images(args.run_dir, args.scene, args.checkpoint)
         res = bright_share(ref, {f["sampler"]: f["out"] for f in found}, top=args.top, by=args.by)
     except (ConfigError, ValueError) as exc:
         print(f"bright_share: error: {exc}", file=sys.stderr)

@@ -24,8 +24,8 @@ import tomllib
 from collections import defaultdict
 from pathlib import Path
 
-from bench.score.leaderboard import read_floors
 from bench.store.results import ok_rows, read_results
+from bench.store.rundir import read_floors
 
 SPLIT = Path(__file__).resolve().parents[1] / "configs" / "split.toml"
 OTHERS = ("painter", "adaptive", "stratified", "random")

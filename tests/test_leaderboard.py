@@ -11,11 +11,11 @@ from bench.score.leaderboard import (
     CSV_COLUMNS,
     leaderboard,
     pixels_to_target,
-    read_floors,
     run_leaderboard,
     scene_table,
 )
 from bench.store.results import COLUMNS, read_results
+from bench.store.rundir import read_floors
 
 # scene -> sampler -> rel_l1 of seeds 0 and 1, at 6%.
 VALUES = {

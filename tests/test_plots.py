@@ -11,7 +11,7 @@ from PIL import Image
 
 from bench.show import plots
 
-from bench.store import results
+from bench.store import results, rundir
 from bench.cli import main
 from bench.measure.metrics import METRIC_COLUMNS
 
@@ -185,13 +185,13 @@ def test_parse_region():
 
 
 def test_load_checkpoint_unpacks_the_mask(run):
-    out, mask = plots.load_checkpoint(run.root, "tiny", "dcm", 1, 6)
+    out, mask = rundir.load_checkpoint(run.root, "tiny", "dcm", 1, 6)
     assert out.shape == (16, 24, 3) and out.dtype == np.float32
     assert mask.shape == (48, 72) and mask.dtype == bool
     (row,) = _rows(run, sampler="dcm", seed=1, checkpoint_pct=6.0)
     assert mask.sum() == row["n_evaluated"]
     with pytest.raises(ValueError, match="no artifact"):
-        plots.load_checkpoint(run.root, "tiny", "dcm", 7, 6)
+        rundir.load_checkpoint(run.root, "tiny", "dcm", 7, 6)
 
 
 def test_pictures(run, tmp_path):

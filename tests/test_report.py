@@ -29,7 +29,7 @@ from PIL import Image
 
 from bench.show import plots
 
-from bench.store import results
+from bench.store import results, rundir
 from bench.cli import main
 from bench.measure.metrics import METRIC_COLUMNS
 from bench.show.report import leaderboard_html, metric_table, png_data_url, write_report
@@ -80,7 +80,7 @@ def test_error_map_png_is_magma_clipped_at_vmax():
 
 def test_metric_table_means_best_and_floor(run):
     rows = results.read_results(run.root)
-    floor = plots.read_references(run.root)["tiny"]["floor"]
+    floor = rundir.read_references(run.root)["tiny"]["floor"]
     table = metric_table(rows, scene="tiny", floor=floor)
     assert table["metrics"] == list(METRIC_COLUMNS)
     assert table["floor"][table["metrics"].index("psnr")] == 52.0

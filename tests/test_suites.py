@@ -12,7 +12,8 @@ from test_runner import tiny_reference, write_exr
 from bench import cli
 
 from bench.run import config
-from bench.score.leaderboard import leaderboard, read_floors
+from bench.score.leaderboard import leaderboard
+from bench.store.rundir import read_floors
 from bench.store.results import ok_rows, read_results
 from bench.run.suites import resolve_scenes
 

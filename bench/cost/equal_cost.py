@@ -56,17 +56,24 @@ from oracle.io.files import (
     now_iso,
     versions,
 )
+from oracle.io.cache import cache_dir as default_cache_dir
+from oracle.io.cache import cache_paths
 from oracle.noisy import NoisyStack, NoisyStackOracle, read_stack, write_stack
+from oracle.rendering.render import get_reference, reference_key
+from oracle.rendering.scenes import resolve_quality
 from oracle.rendering.stack import render_stack
 
-from bench.run import registry
-from bench.store.layout import RunLayout
+from bench.cost.equal_cost_table import ALLPIXEL, PEERS, write_tables
 from bench.measure.metrics import HIGHER_IS_BETTER, compute_metrics, rel_l1, rel_l2
+from bench.run import registry
+from bench.run.sources import DEFAULT_SCALE, output_image, reference_floor
+from bench.show import plots
+from bench.show.report import write_report
+from bench.store import rundir
+from bench.store.layout import RunLayout, slug
 from bench.store.results import COLUMNS, append_rows, ok_rows, read_results, update_json
-from bench.run.sources import output_image
 
 __all__ = [
-    "ALLPIXEL",
     "default_samplers",
     "default_budgets",
     "allpixel_levels",
@@ -79,10 +86,6 @@ __all__ = [
     "summarize",
 ]
 
-ALLPIXEL = "allpixel"
-# Renderer-side peers: every pixel rendered, not relocation (summarize() keeps them apart).
-PEERS = ("adaptive-spp",)
-_DEFAULT_SCALE = 3
 
 
 def default_samplers(passes):
@@ -115,8 +118,6 @@ def allpixel_levels(passes):
 # -- the stack cache ---------------------------------------------------------------------------------------------
 def stack_key(scene, *, quality="default", passes=8, spp_per_pass=4, reference_spp=None, seed=0):
     """Cache key of a built-in scene's noisy stack: the reference's key plus the passes' settings."""
-    from oracle.rendering.render import reference_key
-
     key = reference_key(scene, quality=quality, spp=reference_spp, seed=seed)
     key.update(kind="noisy stack", passes=int(passes), spp_per_pass=int(spp_per_pass))
     return key
@@ -149,10 +150,6 @@ def get_stack(scene, *, quality="default", passes=8, spp_per_pass=4, reference_s
     path : Path
         The cached stack file.
     """
-    from oracle.io.cache import cache_dir as default_dir
-    from oracle.io.cache import cache_paths
-    from oracle.rendering.scenes import resolve_quality
-
     for name, v in (("passes", passes), ("spp_per_pass", spp_per_pass)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise ConfigError(f"{name} must be a positive integer, got {v!r}")
@@ -160,7 +157,7 @@ def get_stack(scene, *, quality="default", passes=8, spp_per_pass=4, reference_s
         reference_spp = resolve_quality(quality)["spp"]
     key = stack_key(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
                     reference_spp=reference_spp, seed=seed)
-    root = Path(cache_dir) if cache_dir is not None else default_dir() / "stacks"
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir() / "stacks"
     exr_path, json_path = cache_paths(key, cache_dir=root)
     if exr_path.is_file():
         return read_stack(exr_path), exr_path
@@ -412,9 +409,9 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
     H, W = stack.shape
     if scale is None:
         try:
-            scale = int(stack.meta.get("scale", _DEFAULT_SCALE))
+            scale = int(stack.meta.get("scale", DEFAULT_SCALE))
         except (TypeError, ValueError):
-            scale = _DEFAULT_SCALE
+            scale = DEFAULT_SCALE
         scale = scale if H >= scale and W >= scale else 1
     layout = RunLayout(out_dir)
     layout.root.mkdir(parents=True, exist_ok=True)
@@ -510,18 +507,15 @@ def equal_cost_figures(run_dir, *, metrics=("rel_l1", "relmse", "flip"), out_dir
     """
     from matplotlib.ticker import NullFormatter
 
-    from bench.show import plots
-    from bench.store.layout import slug
-
     rows = ok_rows(read_results(run_dir))
     if not rows:
         raise ConfigError(f"run_dir: {str(run_dir)!r} has no successful rows to plot")
     metrics = plots.check_metrics(metrics, rows)
-    refs = plots.read_references(run_dir)
+    refs = rundir.read_references(run_dir)
     out_dir = Path(out_dir) if out_dir is not None else RunLayout(run_dir).plots
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for scene in plots.scene_names(rows):
+    for scene in rundir.scene_names(rows):
         for metric in metrics:
             curves = plots.curve_data(rows, metric=metric, scene=scene, x="n_samples")
             joined = {}
@@ -535,7 +529,7 @@ def equal_cost_figures(run_dir, *, metrics=("rel_l1", "relmse", "flip"), out_dir
             colors[f"{ALLPIXEL} (c passes)"] = "k"  # the renderer's own images: the line to beat
             fig = plots.metric_figure(joined, metric=metric, scene=f"{scene} at equal cost", x="n_samples",
                                       log=metric not in HIGHER_IS_BETTER,
-                                      floor=plots.noise_floor_of(refs, scene, metric), colors=colors)
+                                      floor=rundir.noise_floor_of(refs, scene, metric), colors=colors)
             ax = fig.axes[0]
             ax.set_xscale("log")
             ax.xaxis.set_minor_formatter(NullFormatter())
@@ -623,11 +617,6 @@ def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4,
     paths : list of Path
         The figures (and the report when ``report``).
     """
-    from oracle.rendering.render import get_reference
-    from oracle.rendering.scenes import resolve_quality
-
-    from bench.run.sources import reference_floor
-
     stack, path = get_stack(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
                             reference_spp=reference_spp)
     floor = None
@@ -648,14 +637,9 @@ def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4,
                      if line["best"] else "no relocation contestant")
             summary.append(f"{metric} at {line['n_samples']} samples: {line['allpixel_spec']} {line['allpixel']:.4f}, "
                            f"{reloc}" + (f"; {line['peer']} {line['peer_value']:.4f}" if line["peer"] else ""))
-    from bench.show import plots
-    from bench.cost.equal_cost_table import write_tables
-
     write_tables(out)
     paths = [Path(out) / "equal_cost_tables.md"] + equal_cost_figures(out) + plots.plot_run(out, x="n_samples", log=True,
                                                      metrics=["rel_l1", "rel_l2", "relmse", "flip"])
     if report:
-        from bench.show.report import write_report
-
         paths.append(write_report(out))
     return summary, paths

@@ -15,10 +15,18 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.cost.equal_cost import ALLPIXEL, PEERS
-from bench.store.results import ok_rows
+from oracle.io.files import atomic_write_text
 
-__all__ = ["cost_table", "format_table", "write_tables"]
+from bench.measure.metrics import HIGHER_IS_BETTER
+from bench.store.results import ok_rows, read_results
+from bench.store.rundir import read_references
+
+__all__ = ["ALLPIXEL", "PEERS", "cost_table", "format_table", "write_tables"]
+
+# The renderer's own uniform image, at whole-pass budgets: the baseline column of every table.
+ALLPIXEL = "allpixel"
+# Renderer-side peers: every pixel rendered, not relocation (equal_cost.summarize() keeps them apart).
+PEERS = ("adaptive-spp",)
 
 
 def _order(name):
@@ -93,11 +101,9 @@ def format_table(rows, *, metric, floor=None, lower_is_better=True):
 
 def write_tables(run_dir, *, metrics=("rel_l1", "relmse", "flip")):
     """Write ``RUN_DIR/equal_cost_tables.md`` (one table per scene and metric) and return its text."""
-    from bench.show import plots
-
     run_dir = Path(run_dir)
-    rows = plots.read_results(run_dir)
-    refs = plots.read_references(run_dir)
+    rows = read_results(run_dir)
+    refs = read_references(run_dir)
     parts = []
     for scene in sorted({r["scene"] for r in rows}):
         mine = [r for r in rows if r["scene"] == scene]
@@ -105,9 +111,7 @@ def write_tables(run_dir, *, metrics=("rel_l1", "relmse", "flip")):
         for m in metrics:
             parts.append(f"### {scene}: {m} at equal cost\n\n"
                          + format_table(mine, metric=m, floor=floor,
-                                        lower_is_better=m not in plots.HIGHER_IS_BETTER))
+                                        lower_is_better=m not in HIGHER_IS_BETTER))
     text = "\n\n".join(parts) + "\n"
-    from oracle.io.files import atomic_write_text
-
     atomic_write_text(run_dir / "equal_cost_tables.md", text)
     return text

@@ -19,6 +19,9 @@ from oracle.errors import ConfigError
 from oracle.params import validate
 from oracle.protocol import Reconstructor, Sampler, SamplerError
 
+# Defined beside the run-directory reader, which orders every table and figure by it.
+from bench.store.rundir import PAPER_SAMPLERS
+
 __all__ = [
     "SAMPLER_GROUP",
     "RECONSTRUCTOR_GROUP",
@@ -36,8 +39,6 @@ __all__ = [
 
 SAMPLER_GROUP = "dcm_bench.samplers"
 RECONSTRUCTOR_GROUP = "dcm_bench.reconstructors"
-# The DCM paper's own comparison (Section 3.3) plus the random floor.
-PAPER_SAMPLERS = ("dcm", "painter", "adaptive", "stratified", "random")
 
 _PART = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_\-]*)\s*(?:\[(.*)\])?\s*$")
 

@@ -52,9 +52,10 @@ from oracle.errors import ConfigError
 
 from bench.run.config import tomllib
 from bench.run.registry import parse_spec
-from bench.store.layout import RunLayout
 from bench.measure.metrics import HIGHER_IS_BETTER, METRIC_COLUMNS
+from bench.score.leaderboard import leaderboard
 from bench.store.results import ok_rows, read_results
+from bench.store.rundir import read_floors, read_manifest
 
 __all__ = [
     "CHECKABLE",
@@ -339,8 +340,6 @@ def check_run(run_dir, thresholds):
         results.append(CheckResult("order", o["scene"], chain, o["checkpoint"], o["metric"], sign, measured,
                                    not bad, "; ".join(bad)))
     if th.leaderboards:
-        from bench.score.leaderboard import read_floors
-
         rows, floors = ok_rows(read_results(run_dir, missing_ok=True)), read_floors(run_dir)
         for i, e in enumerate(th.leaderboards):
             results.extend(_check_leaderboard(rows, floors, e, f"leaderboard {i + 1}"))
@@ -348,8 +347,6 @@ def check_run(run_dir, thresholds):
 
 
 def _check_leaderboard(rows, floors, e, where):
-    from bench.score.leaderboard import leaderboard
-
     cps = sorted({r["checkpoint_pct"] for r in rows})
     if e["checkpoint"] not in cps:
         raise ConfigError(f"{where} names checkpoint {e['checkpoint']:g}%, which the run never measured "
@@ -403,13 +400,13 @@ def format_results(results, *, failures_only=True):
 
 def packaged_thresholds(run_dir):
     """The packaged thresholds file for the matrix a run was made from (``bench/thresholds/MATRIX.toml``)."""
-    manifest = RunLayout(run_dir).manifest
-    if not manifest.is_file():
-        raise ConfigError(f"{run_dir}: no manifest.json; pass --thresholds FILE.toml")
     try:
-        name = json.loads(manifest.read_text(encoding="utf-8")).get("matrix")
-    except json.JSONDecodeError:
-        raise ConfigError(f"{manifest}: not valid JSON; pass --thresholds FILE.toml") from None
+        manifest = read_manifest(run_dir)
+    except ConfigError as exc:
+        raise ConfigError(f"{exc}; pass --thresholds FILE.toml") from None
+    if manifest is None:
+        raise ConfigError(f"{run_dir}: no manifest.json; pass --thresholds FILE.toml")
+    name = manifest.get("matrix")
     folder = resources.files("bench").joinpath("thresholds")
     available = sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
     if not name or name not in available:

@@ -42,8 +42,8 @@ import numpy as np
 from oracle.errors import ConfigError
 
 from bench.measure.metrics import HIGHER_IS_BETTER, METRIC_INFO, metric_label
-from bench.show.plots import read_references, sampler_order
 from bench.store.results import ok_rows, read_results
+from bench.store.rundir import read_floors, sampler_order
 
 __all__ = [
     "CSV_COLUMNS",
@@ -51,7 +51,6 @@ __all__ = [
     "Standing",
     "TargetResult",
     "error_form",
-    "read_floors",
     "scene_table",
     "leaderboard",
     "parse_target",
@@ -108,20 +107,6 @@ def error_form(metric, value):
     if metric in HIGHER_IS_BETTER:  # pragma: no cover - a future higher-is-better metric must be added here
         raise ConfigError(f"metric {metric!r}: no error form defined")
     return value
-
-
-def read_floors(run_dir):
-    """Per scene, the reference's noise floor of each metric (``references.json``; empty where absent).
-
-    Returns
-    -------
-    floors : dict of str to dict of str to float
-    """
-    out = {}
-    for scene, entry in read_references(run_dir).items():
-        floor = (entry or {}).get("floor") or {}
-        out[scene] = {m: float(v) for m, v in floor.items() if isinstance(v, (int, float)) and math.isfinite(v)}
-    return out
 
 
 def _measured(rows, metric, checkpoint):

@@ -9,11 +9,12 @@ Display tone mapping (every picture here and in the report) is
 exposure per scene, from the **reference**, so all samplers are shown alike.
 Error maps show the channel mean of ``|F - A|`` on the same exposure (1.0 =
 the reference's 99th-percentile luminance).
+
+What a run directory holds is read by :mod:`bench.store.rundir`; this module only draws.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -27,17 +28,23 @@ from oracle.errors import ConfigError
 from bench.store.layout import RunLayout, slug
 from bench.measure.metrics import HIGHER_IS_BETTER, METRIC_COLUMNS, metric_label
 from bench.measure.tonemap import exposure_scale, tonemap
-from bench.run.registry import PAPER_SAMPLERS
 from bench.store.results import ok_rows, read_results
+from bench.store.rundir import (
+    checkpoint_images,
+    checkpoints_of,
+    load_reference,
+    noise_floor_of,
+    read_references,
+    read_stages,
+    sampler_base,
+    sampler_order,
+    scene_names,
+)
 
 __all__ = [
     "X_AXES",
     "STAGE_SAMPLERS",
-    "read_references",
     "check_metrics",
-    "sampler_order",
-    "scene_names",
-    "checkpoints_of",
     "pick_checkpoint",
     "curve_data",
     "stage_points",
@@ -47,15 +54,11 @@ __all__ = [
     "error_scale",
     "find_region",
     "parse_region",
-    "load_reference",
-    "load_checkpoint",
-    "checkpoint_images",
     "sample_pattern_figure",
     "error_maps",
     "crop_figure",
     "zoom_crops",
     "sampler_colors",
-    "noise_floor_of",
     "picture_figures",
 ]
 
@@ -68,46 +71,6 @@ X_AXES = {
 }
 # Samplers whose stage marks the plots draw (stage_points' default).
 STAGE_SAMPLERS = ("dcm",)
-
-
-def _base(spec):
-    """Sampler name of a spec, without parameters or ``+reconstructor``."""
-    return spec.split("[")[0].split("+")[0].strip()
-
-
-# -- reading a run ---------------------------------------------------------------------------------
-def read_references(run_dir):
-    """``RUN_DIR/references.json`` as a dict (empty if the run has none)."""
-    path = RunLayout(run_dir).references
-    if not path.is_file():
-        return {}
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"run_dir: {str(path)!r} is not valid JSON ({exc})") from None
-
-
-def sampler_order(rows):
-    """Sampler specs in display order: the paper's samplers first, then the rest as they appear."""
-    seen = list(dict.fromkeys(r["sampler"] for r in rows))
-
-    def key(spec):
-        base = _base(spec)
-        rank = PAPER_SAMPLERS.index(base) if base in PAPER_SAMPLERS else len(PAPER_SAMPLERS)
-        return (rank, seen.index(spec))
-
-    return sorted(seen, key=key)
-
-
-def scene_names(rows):
-    """Scenes in the order they appear."""
-    return list(dict.fromkeys(r["scene"] for r in rows))
-
-
-def checkpoints_of(rows, scene):
-    """Sorted distinct checkpoint percentages of ``scene``'s successful rows."""
-    return sorted({r["checkpoint_pct"] for r in ok_rows(rows) if r["scene"] == scene and
-                   math.isfinite(r["checkpoint_pct"])})
 
 
 def pick_checkpoint(checkpoints, target=6.0):
@@ -205,21 +168,16 @@ def stage_points(run_dir, rows, curves, *, scene, x="evaluated_pct", bases=STAGE
         is NaN outside the curve's range, and a mark whose ``x`` cannot be
         placed (samples or seconds outside the curve) is left out.
     """
-    lay = RunLayout(run_dir)
     mine = [r for r in ok_rows(rows) if r["scene"] == scene]
     out = {}
     for sampler, curve in curves.items():
-        if bases is not None and _base(sampler) not in bases:
+        if bases is not None and sampler_base(sampler) not in bases:
             continue
         marks = {}
         sizes = []
         for seed in sorted({r["seed"] for r in mine if r["sampler"] == sampler}):
-            path = lay.stages_json(scene, sampler, seed)
-            if not path.is_file():
-                continue
-            try:
-                data = json.loads(path.read_text())
-            except json.JSONDecodeError:
+            data = read_stages(run_dir, scene, sampler, seed)
+            if data is None:
                 continue
             for name, n in data.items():
                 if isinstance(n, (int, float)) and math.isfinite(n):
@@ -338,14 +296,6 @@ def check_metrics(metrics, rows):
         raise ConfigError(f"metrics: {', '.join(unmeasured)} never measured in this run; "
                          f"measured: {', '.join(present) or '(none)'}")
     return metrics
-
-
-def noise_floor_of(refs, scene, metric):
-    """The reference's noise floor of ``metric`` from references.json data, or None."""
-    try:
-        return float(refs[scene]["floor"][metric])
-    except (KeyError, TypeError, ValueError):
-        return None
 
 
 def plot_run(run_dir, *, log=False, metrics=None, x="evaluated_pct", out_dir=None, formats=("png", "svg")):
@@ -485,84 +435,6 @@ def _check_region(region, shape):
     if r0 + rows > shape[0] or c0 + cols > shape[1]:
         raise ConfigError(f"region: {r0},{c0},{rows},{cols} does not fit the {shape[0]}x{shape[1]} output image")
     return region
-
-
-def load_reference(run_dir, scene):
-    """The filtered reference output image ``out`` (h, w, 3) float32 of ``scene``."""
-    path = RunLayout(run_dir).reference_npz(scene)
-    if not path.is_file():
-        raise ConfigError(f"scene: no reference artifact for {scene!r} (expected {str(path)!r})")
-    with np.load(path) as z:
-        return z["out"].astype(np.float32, copy=False)
-
-
-def load_checkpoint(run_dir, scene, sampler, seed, checkpoint):
-    """One checkpoint's artifact.
-
-    Returns
-    -------
-    out : (h, w, 3) float32 ndarray
-        Filtered approximation.
-    mask : (H, W) bool ndarray
-        Evaluated work-image pixels.
-    """
-    path = RunLayout(run_dir).checkpoint_npz(scene, sampler, seed, checkpoint)
-    if not path.is_file():
-        raise ConfigError(f"checkpoint: no artifact for {scene}/{sampler}/seed {seed} at {checkpoint:g}% "
-                         f"(expected {str(path)!r})")
-    with np.load(path) as z:
-        out = z["out"].astype(np.float32, copy=False)
-        shape = tuple(int(v) for v in z["work_shape"])
-        mask = np.unpackbits(z["mask"].ravel(), count=shape[0] * shape[1]).reshape(shape).astype(bool)
-    return out, mask
-
-
-def checkpoint_images(run_dir, scene, checkpoint, *, rows=None, seed=None, samplers=None):
-    """Artifacts of every sampler of ``scene`` at ``checkpoint``, one seed each.
-
-    Parameters
-    ----------
-    run_dir : str or Path
-    scene : str
-    checkpoint : float
-    rows : list of dict, optional
-        Rows of the run (read if not given).
-    seed : int, optional
-        Default: each sampler's smallest seed that has the artifact.
-    samplers : sequence of str, optional
-        Default: every sampler with an artifact, in display order.
-
-    Returns
-    -------
-    images : list of dict
-        Keys ``sampler``, ``seed``, ``out``, ``mask``, ``row`` (the CSV row).
-    """
-    rows = ok_rows(read_results(run_dir) if rows is None else rows)
-    lay = RunLayout(run_dir)
-    mine = [r for r in rows if r["scene"] == scene and r["checkpoint_pct"] == float(checkpoint)]
-    if not mine:
-        raise ConfigError(f"checkpoint: {checkpoint:g}% was not measured on scene {scene!r}; measured: "
-                         f"{', '.join(f'{c:g}' for c in checkpoints_of(rows, scene)) or '(none)'}")
-    order = sampler_order(mine)
-    if samplers is not None:
-        bad = [s for s in samplers if s not in order]
-        if bad:
-            raise ConfigError(f"samplers: {', '.join(bad)} not in this run; valid: {', '.join(order)}")
-        order = list(samplers)
-    found = []
-    for sampler in order:
-        seeds = sorted(r["seed"] for r in mine if r["sampler"] == sampler)
-        if seed is not None:
-            seeds = [s for s in seeds if s == int(seed)]
-        for s in seeds:
-            if lay.checkpoint_npz(scene, sampler, s, checkpoint).is_file():
-                out, mask = load_checkpoint(run_dir, scene, sampler, s, checkpoint)
-                row = next(r for r in mine if r["sampler"] == sampler and r["seed"] == s)
-                found.append({"sampler": sampler, "seed": s, "out": out, "mask": mask, "row": row})
-                break
-    if not found:
-        raise ConfigError(f"checkpoint: no image artifacts for scene {scene!r} at {checkpoint:g}%")
-    return found
 
 
 def _panel_figure(n, aspect, *, width=3.0, extra_h=0.6):

@@ -21,7 +21,9 @@ from PIL import Image
 
 from oracle.errors import ConfigError
 
+from bench.score.leaderboard import leaderboard
 from bench.show import plots
+from bench.store import rundir
 from bench.store.layout import RunLayout
 from bench.measure.metrics import HIGHER_IS_BETTER, METRIC_COLUMNS, metric_label
 from bench.measure.tonemap import exposure_scale, srgb8
@@ -129,9 +131,9 @@ def metric_table(rows, *, scene, floor=None):
     ok = [r for r in ok_rows(rows) if r["scene"] == scene]
     metrics = [m for m in METRIC_COLUMNS if any(math.isfinite(r.get(m, math.nan)) for r in ok)]
     out = []
-    for cp in plots.checkpoints_of(ok, scene):
+    for cp in rundir.checkpoints_of(ok, scene):
         block = []
-        for sampler in plots.sampler_order(ok):
+        for sampler in rundir.sampler_order(ok):
             mine = [r for r in ok if r["sampler"] == sampler and r["checkpoint_pct"] == cp]
             if not mine:
                 continue
@@ -190,7 +192,7 @@ def _plots_html(run_dir, rows, refs, scene, box_id, colors, chosen):
             stages = plots.stage_points(run_dir, rows, curves, scene=scene, x=x)
             fig = plots.metric_figure(curves, metric=metric, scene=scene, x=x,
                                       log=metric not in HIGHER_IS_BETTER,
-                                      floor=plots.noise_floor_of(refs, scene, metric), stages=stages, colors=colors)
+                                      floor=rundir.noise_floor_of(refs, scene, metric), stages=stages, colors=colors)
             figs.append(f'<img alt="{html.escape(f"{scene} {metric} vs {x}")}" src="{_figure_url(fig)}">')
         hidden = "" if x == axes[0] else " hidden"
         blocks.append(f'<div class="plots" data-x="{x}"{hidden}>{"".join(figs)}</div>')
@@ -201,14 +203,14 @@ def _plots_html(run_dir, rows, refs, scene, box_id, colors, chosen):
 
 
 def _viewer_data(run_dir, rows, scene, viewer_id, seed, checkpoints):
-    ref = plots.load_reference(run_dir, scene)
+    ref = rundir.load_reference(run_dir, scene)
     exposure = exposure_scale(ref)
     items, samplers, cps = {}, [], []
-    for cp in plots.checkpoints_of(rows, scene):
+    for cp in rundir.checkpoints_of(rows, scene):
         if checkpoints is not None and cp not in checkpoints:
             continue
         try:
-            found = plots.checkpoint_images(run_dir, scene, cp, rows=rows, seed=seed)
+            found = rundir.checkpoint_images(run_dir, scene, cp, rows=rows, seed=seed)
         except ValueError:
             continue
         errs = [plots.abs_error(ref, f["out"]) * exposure for f in found]
@@ -288,16 +290,14 @@ def leaderboard_html(run_dir, rows):
     html : str
         Empty for a run of one scene.
     """
-    from bench.score.leaderboard import leaderboard, read_floors
-
-    scenes = plots.scene_names(rows)
+    scenes = rundir.scene_names(rows)
     if len(scenes) < 2:
         return ""
-    board = leaderboard(rows, floors=read_floors(run_dir))
+    board = leaderboard(rows, floors=rundir.read_floors(run_dir))
     metrics = list(dict.fromkeys(t.metric for t in board))
     cps = sorted({t.checkpoint_pct for t in board})
     shown = plots.pick_checkpoint(cps)
-    samplers = plots.sampler_order(rows)
+    samplers = rundir.sampler_order(rows)
     cell = {(t.metric, t.checkpoint_pct, t.sampler): t for t in board}
     head1 = "".join(f'<th colspan="3">{html.escape(metric_label(m))}</th>' for m in metrics)
     head2 = "<th>wins</th><th>mean rank</th><th>ratio to best</th>" * len(metrics)
@@ -334,11 +334,11 @@ def leaderboard_html(run_dir, rows):
 
 
 def _manifest_html(lay):
-    if not lay.manifest.is_file():
-        return ""
     try:
-        man = json.loads(lay.manifest.read_text())
-    except json.JSONDecodeError:
+        man = rundir.read_manifest(lay.root)
+    except ConfigError:  # an unreadable manifest leaves its section out, not the report
+        return ""
+    if man is None:
         return ""
     parts = []
     for key in ("command", "matrix", "quality", "seeds", "toolkit", "git_revision", "start_time", "end_time",
@@ -389,9 +389,9 @@ def write_report(run_dir, *, output=None, seed=None, metrics=None, checkpoints=N
         if missing:
             raise ConfigError(f"checkpoints: {', '.join(f'{c:g}' for c in missing)} never measured; measured: "
                              f"{', '.join(f'{c:g}' for c in sorted(measured))}")
-    refs = plots.read_references(run_dir)
-    colors = plots.sampler_colors(plots.sampler_order(rows))
-    scenes = plots.scene_names(rows)
+    refs = rundir.read_references(run_dir)
+    colors = plots.sampler_colors(rundir.sampler_order(rows))
+    scenes = rundir.scene_names(rows)
     sections, data = [], []
     for i, scene in enumerate(scenes):
         sid = f"scene-{i}"
@@ -410,8 +410,8 @@ def write_report(run_dir, *, output=None, seed=None, metrics=None, checkpoints=N
                      + _table_html(metric_table(rows, scene=scene, floor=floor)))
         if view is not None:
             cp = float(view["default"]["cp"])
-            ref = plots.load_reference(run_dir, scene)
-            found = plots.checkpoint_images(run_dir, scene, cp, rows=rows, seed=seed)
+            ref = rundir.load_reference(run_dir, scene)
+            found = rundir.checkpoint_images(run_dir, scene, cp, rows=rows, seed=seed)
             region = plots.find_region(ref, [f["out"] for f in found])
             crop_fig = plots.crop_figure(ref, found, region, scene=scene, checkpoint=cp)
             parts.append(f"<h3>Zoomed crops at {cp:g}% (where the samplers differ most: rows {region[0]}:"
