@@ -181,6 +181,7 @@ def test_converged_oracle_evaluates_every_pixel_once(scene_like):
 
 
 # -- on the live Mitsuba oracle ----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_runs_on_the_live_oracle_and_stops_the_black_background_first(box_scene):
     import mitsuba as mi
 

@@ -155,6 +155,7 @@ def run_cli(args, cwd):
 DAMAGED = sorted(p for p in (DATA / "Damaged").glob("*") if p.name != "README.rst") if DATA.is_dir() else []
 
 
+@pytest.mark.slow
 @needs_data
 @pytest.mark.parametrize("path", DAMAGED, ids=[p.name[:48] for p in DAMAGED])
 def test_damaged_corpus_one_clear_line_no_crash(path, tmp_path):
@@ -168,6 +169,7 @@ def test_damaged_corpus_one_clear_line_no_crash(path, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 @needs_data
 @pytest.mark.parametrize("name", ["ScanLines/Desk.exr", "Tiles/GoldenGate.exr", "Beachball/singlepart.0001.exr",
                                   "LuminanceChroma/Garden.exr", "TestImages/BrightRingsNanInf.exr"])
@@ -185,13 +187,14 @@ YC = ["Flowers.exr", "MtTamNorth.exr", "StarField.exr"]
 
 @needs_data
 @pytest.mark.parametrize("name", YC)
-def test_luminance_chroma_files_inspect_in_colour(name, tmp_path):
+def test_luminance_chroma_files_inspect_in_colour(name, tmp_path, monkeypatch, capsys):
     # These crashed with KeyError: 'R' (the reader names Y, RY, BY for them) and exited 3.
     path = DATA / "LuminanceChroma" / name
-    proc = run_cli(["inspect", str(path)], cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "  radiance    from Y, RY, BY (luminance/chroma, converted to RGB)\n" in proc.stdout
+    monkeypatch.chdir(tmp_path)
+    assert main(["inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "  radiance    from Y, RY, BY (luminance/chroma, converted to RGB)\n" in out
     png = tmp_path / f"{path.stem}_rgb.png"
-    assert f"wrote {png}" in proc.stdout and sorted(tmp_path.iterdir()) == [png]
+    assert f"wrote {png}" in out and sorted(tmp_path.iterdir()) == [png]
     rgb = np.asarray(Image.open(png)).astype(int)
     assert rgb.shape[2] == 3 and (rgb[..., 0] != rgb[..., 2]).mean() > 0.05  # colour, not grey

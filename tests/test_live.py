@@ -13,6 +13,9 @@ from bench.run import registry
 from oracle import BudgetExceeded, OracleError
 from oracle.rendering.live import LiveMitsubaOracle, primary_ids, trace_pixels
 
+# Every test traces rays with Mitsuba: the whole file is the slow lane's.
+pytestmark = pytest.mark.slow
+
 H, W = 12, 16
 
 

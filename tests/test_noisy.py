@@ -286,6 +286,7 @@ def llvm():
     return mi
 
 
+@pytest.mark.slow
 def test_render_stack_from_a_mitsuba_dict(llvm, tmp_path):
     stack = render_stack(_tiny_scene_dict(), work_shape=(6, 8), passes=4, spp_per_pass=4, reference_spp=512,
                          seed=5, progress=False)
@@ -306,6 +307,7 @@ def test_render_stack_from_a_mitsuba_dict(llvm, tmp_path):
     np.testing.assert_array_equal(again.passes, stack.passes[:2])
 
 
+@pytest.mark.slow
 def test_render_stack_of_a_builtin_scene_uses_the_cached_reference(llvm, tmp_path):
     from oracle.rendering import render
 
@@ -320,6 +322,7 @@ def test_render_stack_of_a_builtin_scene_uses_the_cached_reference(llvm, tmp_pat
     np.testing.assert_allclose(stack.mean_of(3).mean(), ref.radiance.mean(), rtol=0.2)
 
 
+@pytest.mark.slow
 def test_render_stack_by_name_needs_no_variant_set_first(tmp_path):
     import subprocess
     import sys

@@ -355,6 +355,7 @@ def _fnv1a(text):
     return f"{h:08x}"
 
 
+@pytest.mark.slow
 def test_page_in_headless_chromium(run, browser):
     dt = browser
     _open(dt, run.report)
@@ -419,6 +420,7 @@ def test_page_in_headless_chromium(run, browser):
     assert dt.errors() == []
 
 
+@pytest.mark.slow
 def test_leaderboard_checkpoint_select_in_chromium(run, browser):
     dt = browser
     _open(dt, run.report)
@@ -430,6 +432,7 @@ def test_leaderboard_checkpoint_select_in_chromium(run, browser):
     assert dt.errors() == []
 
 
+@pytest.mark.slow
 def test_page_follows_the_location_hash(run, browser):
     dt = browser
     _open(dt, run.report, "#scene=second&sampler=stratified&cp=10&mode=flip&flip=1")
@@ -440,6 +443,7 @@ def test_page_follows_the_location_hash(run, browser):
     assert dt.errors() == []
 
 
+@pytest.mark.slow
 def test_error_detection_is_real(run, browser, tmp_path):
     # A page with a broken script must be caught by the same checks.
     bad = tmp_path / "bad.html"

@@ -198,6 +198,7 @@ def cli(*args):
     return [sys.executable, "-m", "bench.cli", *args]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, jobs", [(signal.SIGKILL, "1"), (signal.SIGTERM, "1"), (signal.SIGTERM, "2")])
 def test_resume_after_kill_runs_only_what_is_missing(tmp_path, flaky_plugin, sig, jobs):
     exr = write_exr(tmp_path / "tiny.exr", tiny_reference())
@@ -228,6 +229,7 @@ def test_resume_after_kill_runs_only_what_is_missing(tmp_path, flaky_plugin, sig
     assert [(r["sampler"], r["status"]) for r in after[2:]] == [("flaky", "ok")] * 2
 
 
+@pytest.mark.slow
 def test_two_concurrent_runs_into_one_directory_keep_a_valid_csv(tmp_path):
     exr = write_exr(tmp_path / "tiny.exr", tiny_reference())
     out = tmp_path / "run"

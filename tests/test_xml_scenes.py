@@ -78,6 +78,7 @@ def test_tessellation_adapts_to_projected_size():
     assert len(huge) <= 512 * 256 * 2
 
 
+@pytest.mark.slow
 def test_sphere_silhouette_matches_the_ray_tracer(tmp_path):
     # A sphere of radius 1 at distance 6, 40 degree fov: projected radius is known analytically.
     p = _scene(tmp_path, '<shape type="sphere"><float name="radius" value="1"/></shape>',
@@ -109,6 +110,7 @@ def test_analytic_parameters_come_from_mitsubas_to_world(tmp_path):
     np.testing.assert_allclose(np.sort(np.unique(rect.vertices[:, 1])), (-1.25, -0.75), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_instances_compose_the_group_transform(tmp_path):
     body = ('<shape type="shapegroup" id="g"><shape type="rectangle"><transform name="to_world">'
             '<scale value="0.5"/></transform></shape></shape>'
@@ -144,6 +146,7 @@ print("ok", ref.meta["id_agreement"])
 """
 
 
+@pytest.mark.slow
 def test_instances_in_the_scalar_variant(tmp_path):
     import subprocess
     import sys
@@ -186,6 +189,7 @@ def test_default_framing_is_the_film_aspect(tmp_path):
     assert abs(cols / rows - 683 / 512) <= 3 / rows
 
 
+@pytest.mark.slow
 def test_crop_window_is_the_same_view_as_its_part_of_the_film(tmp_path):
     body = '<shape type="sphere"><float name="radius" value="1.5"/></shape><shape type="rectangle"/>'
     full = load_xml(_scene(tmp_path, body, name="full.xml", film='<integer name="width" value="60"/>'
@@ -201,6 +205,7 @@ def test_crop_window_is_the_same_view_as_its_part_of_the_film(tmp_path):
     assert any("crop window" in n for n in crop.notes)
 
 
+@pytest.mark.slow
 def test_orthographic_sensor(tmp_path):
     # Orthographic view of half-width 2 (to_world scale): a rectangle of half-width 1 covers the middle half.
     body = '<shape type="rectangle"/>'
@@ -216,6 +221,7 @@ def test_orthographic_sensor(tmp_path):
     assert np.mean(raster_ids(desc) == ids) >= 0.99
 
 
+@pytest.mark.slow
 def test_thin_lens_is_noted_and_its_ids_are_sharp(tmp_path):
     extra = '<float name="aperture_radius" value="0.2"/><float name="focus_distance" value="6"/>'
     desc = load_xml(_scene(tmp_path, '<shape type="sphere"/>', kind="thinlens", extra=extra))
@@ -257,6 +263,7 @@ def test_defines_change_the_scene_and_the_cache_key(tmp_path):
         parse_defines(["nokey"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wrapper", ["", "moment", "aov"])
 def test_wrapping_integrators_give_the_film_rgb(tmp_path, wrapper):
     inner = "<integrator type='path'/>"
@@ -275,6 +282,7 @@ def test_wrapping_integrators_give_the_film_rgb(tmp_path, wrapper):
     assert ("integrator wraps another" in ref.meta.get("notes", "")) == bool(wrapper)
 
 
+@pytest.mark.slow
 def test_spectral_values_load_in_the_rgb_variant(tmp_path):
     # A spectrum of 0.5 over 400-700 nm is converted to RGB near 0.5 (Mitsuba's conversion tints it a
     # little: the CIE curves extend beyond the range given).
@@ -289,6 +297,7 @@ def test_spectral_values_load_in_the_rgb_variant(tmp_path):
 # -- fallback and agreement ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_unrasterizable_shape_takes_ids_and_lines_from_the_ray_tracer(tmp_path):
     (tmp_path / "curve.txt").write_text("-1.5 -1 0 0.3\n-0.5 1 0 0.3\n0.5 -1 0 0.3\n1.5 1 0 0.3\n")
     body = ('<shape type="rectangle"><transform name="to_world"><scale value="3"/><translate z="1"/>'
@@ -356,6 +365,7 @@ def test_no_sensor_parse_error_and_variant_messages(tmp_path):
         load_xml(_write(tmp_path, "<shape type='sphere'/>"), defines={"nope": "1"})
 
 
+@pytest.mark.slow
 def test_render_and_inspect_print_the_figures_and_notes(tmp_path, capsys):
     from bench.cli import main
 
@@ -385,6 +395,7 @@ def test_cli_bad_scene_is_one_line_and_exit_2(tmp_path, capsys):
 # -- the shared Mitsuba scenes ------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not SHARED, reason=NO_DATA)
 @pytest.mark.parametrize("path", SHARED, ids=[p.name for p in SHARED])
 def test_shared_scene_renders_with_its_aspect_and_agreeing_ids(path):
@@ -399,6 +410,7 @@ def test_shared_scene_renders_with_its_aspect_and_agreeing_ids(path):
     assert float(ref.meta["lines_on_discontinuity_or_crease"]) >= 0.9, ref.meta
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not SHARED, reason=NO_DATA)
 def test_shared_scene_runs_through_the_benchmark(tmp_path, monkeypatch):
     from bench.cli import main
@@ -417,6 +429,7 @@ def test_shared_scene_runs_through_the_benchmark(tmp_path, monkeypatch):
     assert (int(rows[0]["work_height"]), int(rows[0]["work_width"])) == (42, 336)  # the film's 8:1
 
 
+@pytest.mark.slow
 def test_a_tiled_render_of_an_xml_scene_keeps_its_framing_and_ids(tmp_path):
     # Tiles are crop windows of the scene's own sensor, also when the scene has a crop window of its own.
     from oracle.rendering.tiles import get_reference_tiled
@@ -439,6 +452,7 @@ def test_a_tiled_render_of_an_xml_scene_keeps_its_framing_and_ids(tmp_path):
     assert tiled.radiance.mean() > 0.1 and diff < 1.5 * noise
 
 
+@pytest.mark.slow
 def test_a_tiled_render_takes_defines_and_the_sensor(tmp_path):
     # Two sensors that look at the sphere from either side of a split scene, and a define for its radius.
     from oracle.rendering.tiles import get_reference_tiled
@@ -463,6 +477,7 @@ def test_a_tiled_render_takes_defines_and_the_sensor(tmp_path):
     assert cover["tiled"] > 2 * cover["no_define"] and cover["tiled"] > 1.5 * cover["far"]
 
 
+@pytest.mark.slow
 def test_run_takes_size_define_and_sensor_for_its_xml_scenes(tmp_path, capsys):
     from bench.cli import main
     from bench.store.results import read_results
