@@ -72,7 +72,7 @@ def compare(run_dir, baseline=BASELINE):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m studies.same_results", description=__doc__.split("\n")[0])
     ap.add_argument("--run", metavar="RUN_DIR", help="compare this run instead of running the matrix")
-    ap.add_argument("--baseline", default=str(BASELINE), help="recorded rel L1 (default: the packaged one)")
+    ap.add_argument("--baseline", default=str(BASELINE), help="recorded rel L1 (default: studies/baselines/office_museum.csv)")
     ap.add_argument("--record", metavar="FILE.csv", help="write the run's rel L1 as a new baseline and stop")
     args = ap.parse_args(argv)
     run_dir = args.run
