@@ -266,6 +266,7 @@ def kept_file(line):
     return Path(line.split("kept in ", 1)[1].split(";", 1)[0])
 
 
+@pytest.mark.slow
 def test_file_size_limit_mid_run_keeps_the_rows(tmp_path, tiny_exr, baseline):
     base, _ = baseline
     out = tmp_path / "run"
@@ -300,6 +301,7 @@ def small_tmpfs(tmp_path):
         subprocess.run(["umount", "-l", str(mnt)], check=True)
 
 
+@pytest.mark.slow
 def test_disk_that_fills_mid_run_loses_no_row(small_tmpfs, capsys, tiny_exr, baseline):
     base, _ = baseline
     out = small_tmpfs / "run"
@@ -324,6 +326,7 @@ def test_disk_that_fills_mid_run_loses_no_row(small_tmpfs, capsys, tiny_exr, bas
 
 
 # -- SIGKILL and SIGINT at random moments --------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
 @pytest.mark.parametrize("seed", range(4))
 def test_signal_at_a_random_moment_then_resume(tmp_path, capsys, tiny_exr, baseline, sig, seed):
@@ -352,6 +355,7 @@ def test_signal_at_a_random_moment_then_resume(tmp_path, capsys, tiny_exr, basel
 
 
 # -- concurrent writers --------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_three_concurrent_writers_into_one_directory(tmp_path, tiny_exr, baseline):
     base, _ = baseline
     out = tmp_path / "run"

@@ -254,6 +254,7 @@ def test_two_concurrent_runs_into_one_directory_keep_a_valid_csv(tmp_path):
     assert man["status"] == "complete" and [h["status"] for h in man["history"]] == ["complete"]
 
 
+@pytest.mark.slow
 def test_process_pool_matches_serial_run(tmp_path):
     exr = write_exr(tmp_path / "tiny.exr", tiny_reference())
     kw = dict(scenes=[str(exr)], samplers=["random", "random+linear"], checkpoints=(5, 30), seeds=2,
