@@ -112,12 +112,17 @@ def account(fault, baseline, rows, *, kept=()):
 def battery_figures(request):
     yield BATTERY
     faults = BATTERY["faults"]
+    kills = BATTERY["kills_at_rows"]
     line = (f"fault battery: {sum(faults.values())} faults tried ({len(faults)} kinds), "
-            f"{BATTERY['rows_lost']} rows lost, {BATTERY['rows_doubled']} rows doubled")
+            f"{BATTERY['rows_lost']} rows lost, {BATTERY['rows_doubled']} rows doubled; "
+            f"{sum(k is not None for k in kills)} of {len(kills)} signals landed mid-run")
     reporter = request.config.pluginmanager.get_plugin("terminalreporter")
+    capman = request.config.pluginmanager.get_plugin("capturemanager")
     if reporter is not None:
-        reporter.write_line("")
-        reporter.write_line(line)
+        # Teardown output is captured; the figures are for the terminal.
+        with capman.global_and_fixture_disabled() if capman is not None else contextlib.nullcontext():
+            reporter.write_line("")
+            reporter.write_line(line)
     target = os.environ.get("DCM_BENCH_FAULTS_FIGURES")
     if target:
         Path(target).write_text(json.dumps({**BATTERY, "faults": dict(faults), "line": line}, indent=1) + "\n")
@@ -133,11 +138,14 @@ def baseline(tmp_path_factory, tiny_exr):
     """The uninterrupted run's comparable rows, and how long a warm run takes (for the kill moments)."""
     root = tmp_path_factory.mktemp("baseline")
     assert cli.main(run_args(tiny_exr, root / "a")) == 0
-    t0 = time.perf_counter()
     assert cli.main(run_args(tiny_exr, root / "b")) == 0
+    # And once in a child, as the killed runs are: its time is the span the kill moments are drawn from.
+    t0 = time.perf_counter()
+    code, err = finish(start(run_args(tiny_exr, root / "c"), root))
     seconds = time.perf_counter() - t0
-    a, b = comparable(raw_rows(root / "a" / "results.csv")), comparable(raw_rows(root / "b" / "results.csv"))
-    assert len(a) == N_ROWS and a == b  # two uninterrupted runs agree: the comparison is sound
+    assert code == 0, err
+    a, b, c = (comparable(raw_rows(root / x / "results.csv")) for x in "abc")
+    assert len(a) == N_ROWS and a == b == c  # uninterrupted runs agree: the comparison is sound
     return a, seconds
 
 
@@ -334,12 +342,18 @@ def test_signal_at_a_random_moment_then_resume(tmp_path, capsys, tiny_exr, basel
     rng = random.Random(f"{sig.name}-{seed}")
     out = tmp_path / "run"
     proc = start(run_args(tiny_exr, out), tmp_path)
-    time.sleep(rng.uniform(0.0, 1.2 * seconds))
+    # A random moment: after a random number of finished runs (0 to 5 of 6), 0 to 0.12 s into the next one.
+    after_rows, jitter = 3 * rng.randrange(6), rng.uniform(0.0, 0.12)
+    deadline = time.monotonic() + 4 * seconds + 30
+    while proc.exitcode is None and len(raw_rows(out / "results.csv")) < after_rows and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(jitter)
     if proc.exitcode is None:
         os.kill(proc.pid, sig)
     code, err = finish(proc)
     at = len(raw_rows(out / "results.csv"))
-    BATTERY["kills_at_rows"].append(at)
+    BATTERY["kills_at_rows"].append(at if code != 0 else None)  # None: the run had ended before the signal
+    BATTERY.setdefault("child_run_s", round(seconds, 2))
     if sig == signal.SIGINT:
         assert code in (0, 130), err  # Ctrl-C is an exit, not a crash
         if code == 130:
