@@ -18,6 +18,11 @@ import argparse
 
 import numpy as np
 
+from oracle.noisy import NoisyStackOracle
+
+from bench.cost.equal_cost import get_stack
+from bench.run import registry
+
 __all__ = ["passes_by_band", "main"]
 
 BANDS = ((0.0, 0.1), (0.1, 0.3), (0.3, 1.0), (1.0, 3.0), (3.0, np.inf))
@@ -41,10 +46,6 @@ def passes_by_band(stack, spec="adaptive-spp", *, budget, seed=0):
     spent : float
         Passes over every pixel actually spent.
     """
-    from oracle.noisy import NoisyStackOracle
-
-    from bench.run import registry
-
     H, W = stack.shape
     unit = stack.spp_per_pass
     oracle = NoisyStackOracle(stack, sample_budget=int(budget * unit * H * W))
@@ -68,8 +69,6 @@ def passes_by_band(stack, spec="adaptive-spp", *, budget, seed=0):
 
 
 def main(argv=None):
-    from bench.cost.equal_cost import get_stack
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", action="append", help="built-in scene (repeatable; default office and bath)")
     ap.add_argument("--passes", type=int, default=32, help="K, passes of 4 spp in the stack (default 32)")

@@ -26,14 +26,13 @@ import numpy as np
 
 from oracle.errors import ConfigError
 
+from bench.measure.tonemap import luminance
 from bench.store import rundir
 
 __all__ = ["bright_share", "main"]
 
 
 def _ranking(ref, by):
-    from bench.measure.tonemap import luminance
-
     y = luminance(ref)
     if by == "luminance":
         return y

@@ -23,6 +23,16 @@ import sys
 
 import numpy as np
 
+from oracle.errors import ConfigError
+from oracle.io.files import atomic_write_text
+from oracle.reconstruct import linear_fill
+
+from bench.measure.metrics import compute_metrics
+from bench.run.config import parse_checkpoints
+from bench.run.registry import make_sampler
+from bench.run.single import run_one
+from bench.run.sources import load_reference, output_image, reference_floor, scale_of, scene_source
+
 __all__ = ["clairvoyant_series", "main"]
 
 _METRICS = ("rel_l1", "rel_l2", "flip")
@@ -64,11 +74,6 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
         L1 only, so its FLIP is no bound). A checkpoint below the starting
         grid is scored on the first ``n`` pixels of the grid in raster order.
     """
-    from bench.run.config import parse_checkpoints
-    from bench.measure.metrics import compute_metrics
-    from bench.run.sources import output_image
-    from oracle.reconstruct import linear_fill
-
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.float32:
         raise ValueError(f"image must be an (M, N, 3) float32 array, got shape {img.shape} and dtype {img.dtype}")
@@ -120,8 +125,6 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
 
 def _sampler_series(ref, checkpoints, spec, *, scale, label):
     """The runner's own scoring of ``spec`` (seed 0) at ``checkpoints``: one dict of metrics each."""
-    from bench.run.single import run_one
-
     rows = run_one(ref, spec, 0, checkpoints, scene=label, scale=scale)
     bad = [r for r in rows if r["status"] != "ok"]
     if bad:
@@ -139,10 +142,6 @@ def main(argv=None):
     ap.add_argument("--sampler", action="append", help="sampler scored beside it, seed 0 (repeatable; default dcm)")
     ap.add_argument("--json", help="also write the rows to this JSON file (rewritten after each scene)")
     args = ap.parse_args(argv)
-    from bench.run.config import parse_checkpoints
-    from bench.run.sources import load_reference, reference_floor, scale_of, scene_source
-    from oracle.io.files import atomic_write_text
-
     try:
         pts = parse_checkpoints(args.checkpoints)
     except ValueError as e:
@@ -151,9 +150,6 @@ def main(argv=None):
         ap.error(f"--rounds must be a positive integer, got {args.rounds}")
     if args.grid < 1:
         ap.error(f"--grid must be a positive integer, got {args.grid}")
-    from bench.run.registry import make_sampler
-    from oracle.errors import ConfigError
-
     specs = args.sampler or ["dcm"]
     for spec in specs:
         try:

@@ -32,6 +32,14 @@ import time
 
 import numpy as np
 
+from oracle.rendering.render import render_reference
+from oracle.rendering.tiles import DEFAULT_TILE, parse_tile, render_reference_tiled, tile_windows
+
+from bench.measure.metrics import rel_l1
+from bench.run import runner, sources
+from bench.run.sources import output_image, reference_floor
+from bench.store.results import read_results
+
 __all__ = ["main"]
 
 
@@ -55,9 +63,6 @@ def _report(what, local_s, cluster_s, compute_s, n_tasks, workers):
 def bench_render(client, workers, *, scene, quality, spp, tile):
     from distributed import get_task_stream
 
-    from oracle.rendering.render import render_reference
-    from oracle.rendering.tiles import render_reference_tiled, tile_windows
-
     t0 = time.perf_counter()
     local = render_reference(scene, quality=quality, spp=spp, progress=False)
     local_s = time.perf_counter() - t0
@@ -70,9 +75,6 @@ def bench_render(client, workers, *, scene, quality, spp, tile):
     print(f"render {scene} at {quality} ({local.shape[0]}x{local.shape[1]} work pixels, {local.meta['spp']} spp), "
           f"{n_tiles} tiles of {tile[0]}x{tile[1]} plus one ids/lines task")
     _report("render", local_s, cluster_s, compute_s, n, workers)
-    from bench.measure.metrics import rel_l1
-    from bench.run.sources import output_image, reference_floor
-
     fa = reference_floor(local, scale=3)["rel_l1"]
     fb = reference_floor(tiled, scale=3)["rel_l1"]
     d = rel_l1(output_image(local.radiance, scale=3), output_image(tiled.radiance, scale=3))
@@ -82,9 +84,6 @@ def bench_render(client, workers, *, scene, quality, spp, tile):
 
 def bench_sweep(client, workers, *, scenes, quality, seeds, samplers):
     from distributed import get_task_stream
-
-    from bench.run import runner, sources
-    from bench.store.results import read_results
 
     for s in scenes:  # outside the timing: both sides read the same cached reference
         sources.load_reference(sources.scene_source(s, quality=quality), progress=True)
@@ -109,10 +108,6 @@ def bench_sweep(client, workers, *, scenes, quality, seeds, samplers):
 
 def warm_up(client, samplers):
     """Untimed: the same code paths at CI quality, here and on every worker."""
-    from bench.run import runner
-    from oracle.rendering.render import render_reference
-    from oracle.rendering.tiles import render_reference_tiled
-
     t0 = time.perf_counter()
     ref = render_reference("cornell", quality="ci", spp=2, progress=False)
     render_reference_tiled("cornell", quality="ci", spp=2, tile=(48, 48), client=client, progress=False)
@@ -138,8 +133,6 @@ def main(argv=None):
     p.add_argument("--no-sweep", action="store_true")
     args = p.parse_args(argv)
     from distributed import Client, LocalCluster
-
-    from oracle.rendering.tiles import DEFAULT_TILE, parse_tile
 
     tile = parse_tile(args.tile or DEFAULT_TILE)
     t0 = time.perf_counter()

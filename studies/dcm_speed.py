@@ -16,6 +16,8 @@ import numpy as np
 
 from dcm import DCMSampler
 from oracle import PixelOracle, Reference
+from oracle.rendering.live import scene_parts, trace_pixels
+from oracle.rendering.scenes import resolve_quality
 
 __all__ = ["scene_like", "time_dcm", "main"]
 
@@ -141,8 +143,6 @@ def _mitsuba_time(rows, cols, shape, *, scene, spp, spp_measure):
     """
     import mitsuba as mi
 
-    from oracle.rendering.live import scene_parts, trace_pixels
-
     mscene, sensor, integ, _, desc = scene_parts(scene, work_shape=shape)
     H, W = shape
     scale = spp / spp_measure
@@ -193,8 +193,6 @@ def main(argv=None):
     print(f"CPU time (process): run {cpu * 1e3:.1f} ms incl. oracle, reconstruct {rec_cpu * 1e3:.1f} ms")
     if args.no_render:
         return 0
-    from oracle.rendering.scenes import resolve_quality
-
     spp = int(args.spp or resolve_quality("paper")["spp"])
     rows, cols = np.nonzero(s.oracle.mask)
     m = _mitsuba_time(rows, cols, shape, scene=args.scene, spp=spp, spp_measure=args.spp_measure)

@@ -21,6 +21,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench.show.report import write_report
+from bench.store.layout import RunLayout
+
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync")
 
@@ -69,9 +72,6 @@ def main(argv=None):
             raise ValueError
     except ValueError:
         ap.error(f"--size: expected WIDTH,HEIGHT, got {args.size!r}")
-    from bench.store.layout import RunLayout
-    from bench.show.report import write_report
-
     page = RunLayout(args.run_dir).report
     if not page.is_file():
         page = write_report(args.run_dir)

@@ -23,6 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
+from oracle.filter import filter_down
+from oracle.rendering.render import get_reference, render_reference
+from oracle.rendering.scenes import SCENES
+
+from bench.measure.tonemap import srgb8
+
 
 def _cpu_s():
     """CPU seconds used by this process (all threads): on a shared machine wall time says little."""
@@ -38,8 +44,6 @@ def noise_floor(ref, *, scale=3):
     float
         ``||F(h0) - F(h1)||_1 / ||F(mean)||_1``.
     """
-    from oracle.filter import filter_down
-
     h0 = filter_down(ref.halves[0], scale=scale)
     h1 = filter_down(ref.halves[1], scale=scale)
     m = filter_down(ref.radiance, scale=scale)
@@ -48,8 +52,6 @@ def noise_floor(ref, *, scale=3):
 
 def gallery_image(ref):
     """(H, 2W + 4, 3) uint8: tone-mapped radiance, a white gap, black lines on white."""
-    from bench.measure.tonemap import srgb8
-
     rgb = srgb8(ref.radiance)  # the report's tone map, exposed for this scene
     lines = np.where(ref.lines[..., None], 0, 255).astype(np.uint8).repeat(3, axis=2)
     gap = np.full((rgb.shape[0], 4, 3), 255, np.uint8)
@@ -58,9 +60,6 @@ def gallery_image(ref):
 
 def main(argv=None):
     from PIL import Image
-
-    from oracle.rendering.render import get_reference, render_reference
-    from oracle.rendering.scenes import SCENES
 
     ap = argparse.ArgumentParser(prog="scene_gallery", description=__doc__.splitlines()[0])
     ap.add_argument("out_dir", type=Path)

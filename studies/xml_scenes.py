@@ -28,6 +28,8 @@ import resource
 import sys
 from pathlib import Path
 
+from oracle.rendering.render import render_reference
+
 DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mitsuba-data"
 
 
@@ -50,8 +52,6 @@ def scene_files(paths):
 
 
 def main(argv=None):
-    from oracle.rendering.render import render_reference
-
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("paths", nargs="*", help="scene files or folders (default: the shared Mitsuba data)")
     ap.add_argument("--quality", default="default", choices=("ci", "default", "paper"))

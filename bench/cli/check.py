@@ -6,6 +6,8 @@ import sys
 
 from oracle.errors import ConfigError
 
+from bench.score.check import check_run, format_results, packaged_thresholds, update_thresholds
+
 
 def register(subparsers):
     p = subparsers.add_parser(
@@ -29,13 +31,6 @@ def register(subparsers):
 
 def check_command(args):
     from pathlib import Path
-
-    from bench.score.check import (
-        check_run,
-        format_results,
-        packaged_thresholds,
-        update_thresholds,
-    )
 
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():

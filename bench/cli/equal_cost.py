@@ -4,8 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bench.run.config import positive_int
+from oracle.rendering.scenes import resolve_quality
+
 from bench.cli import invoked_command
+from bench.cost.equal_cost import check_budgets, check_relocation_specs, default_samplers, parse_budgets, run_scene
+from bench.run.config import positive_int
+from bench.run.sources import rerenderable_scene
 
 
 def register(subparsers):
@@ -38,17 +42,6 @@ def register(subparsers):
 
 
 def equal_cost_command(args):
-    from oracle.rendering.scenes import resolve_quality
-
-    from bench.cost.equal_cost import (
-        check_budgets,
-        check_relocation_specs,
-        default_samplers,
-        parse_budgets,
-        run_scene,
-    )
-    from bench.run.sources import rerenderable_scene
-
     resolve_quality(args.quality)
     K = positive_int(args.passes, "--passes")
     n = positive_int(args.spp_per_pass, "--spp-per-pass")

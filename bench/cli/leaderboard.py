@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from bench.run.config import parse_checkpoints
+from bench.score.leaderboard import run_leaderboard
 
 
 def register(subparsers):
@@ -28,8 +29,6 @@ def register(subparsers):
 
 
 def leaderboard_command(args):
-    from bench.score.leaderboard import run_leaderboard
-
     checkpoints = None
     if args.checkpoint:
         checkpoints = [c for text in args.checkpoint for c in parse_checkpoints(text)]

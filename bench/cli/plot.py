@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from bench.show import plots
 from bench.measure.metrics import METRIC_COLUMNS
+from bench.show import plots
 
 
 def register(subparsers):

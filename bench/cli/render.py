@@ -6,11 +6,16 @@ import shutil
 from pathlib import Path
 
 from oracle.errors import ConfigError
+from oracle.rendering.render import get_reference
+from oracle.rendering.scenes import QUALITY
+from oracle.rendering.tiles import DEFAULT_TILE, get_reference_tiled, parse_tile
+from oracle.rendering.xml_scene import parse_defines, parse_size
+
+from bench.run.cluster import connect, scheduler_from_env
+from bench.show.inspection import agreement_lines
 
 
 def register(subparsers):
-    from oracle.rendering.scenes import QUALITY
-
     p = subparsers.add_parser(
         "render", help="render a scene's reference EXR (cached)",
         description="Render a reference (radiance in two halves, ids, lines, depth, normals) with Mitsuba 3 "
@@ -39,10 +44,6 @@ def register(subparsers):
 
 
 def run_render(args):
-    from oracle.rendering.render import get_reference
-
-    from bench.show.inspection import agreement_lines
-
     if args.spp is not None and (args.spp < 2 or args.spp % 2):
         raise ConfigError(f"--spp must be an even integer >= 2 (the reference is two halves), got {args.spp}")
     out = None
@@ -52,10 +53,6 @@ def run_render(args):
             raise ConfigError(f"-o/--output must name an .exr file, got {out}")
         if not out.parent.exists():
             raise ConfigError(f"-o/--output: directory {out.parent} does not exist")
-    from oracle.rendering.xml_scene import parse_defines, parse_size
-
-    from bench.run.cluster import connect, scheduler_from_env
-
     is_xml = str(args.scene).lower().endswith(".xml")
     if not is_xml and (args.define or args.sensor is not None or args.size == "film"):
         raise ConfigError("--define, --sensor and --size film apply to Mitsuba .xml scenes only")
@@ -65,8 +62,6 @@ def run_render(args):
     defines = parse_defines(args.define) if is_xml else None
     scheduler, scheduler_file = scheduler_from_env(args.scheduler, args.scheduler_file)
     if scheduler or scheduler_file:
-        from oracle.rendering.tiles import DEFAULT_TILE, get_reference_tiled, parse_tile
-
         tile = parse_tile(args.tile or DEFAULT_TILE)
         with connect(scheduler, scheduler_file=scheduler_file) as client:
             ref, path = get_reference_tiled(args.scene, quality=args.quality, spp=args.spp, seed=args.seed,

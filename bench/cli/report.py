@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from bench.show.report import write_report
+
 
 def register(subparsers):
     r = subparsers.add_parser(
@@ -20,8 +22,6 @@ def register(subparsers):
 
 
 def _report(args):
-    from bench.show.report import write_report
-
     print(write_report(args.run_dir, output=args.output, seed=args.seed, metrics=args.metrics,
                        checkpoints=args.checkpoints))
     return 0

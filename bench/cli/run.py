@@ -8,8 +8,13 @@ from pathlib import Path
 
 from oracle.errors import ConfigError
 
-from bench.run.config import positive_int
 from bench.cli import invoked_command
+from bench.run.cluster import ENV_ADDRESS, scheduler_from_env
+from bench.run.config import get_matrix, parse_checkpoints, positive_int
+from bench.run.runner import parse_specs, run_matrix
+from bench.run.sources import with_xml_options
+from bench.run.suites import matrix_sources
+from bench.show.report import plots_and_report
 
 DEFAULT_OUTPUT = Path("runs") / "latest"
 
@@ -55,8 +60,6 @@ def register(subparsers):
 
 def build_matrix(args):
     """The matrix of ``args.config``/``args.matrix`` with the command-line flags applied."""
-    from bench.run.config import get_matrix, parse_checkpoints
-
     matrix = get_matrix(args.matrix, path=args.config)
     return matrix.replace(
         scenes=args.scene,
@@ -69,11 +72,6 @@ def build_matrix(args):
 
 
 def run_command(args):
-    from bench.run.cluster import ENV_ADDRESS, scheduler_from_env
-    from bench.run.runner import parse_specs, run_matrix
-    from bench.run.sources import with_xml_options
-    from bench.run.suites import matrix_sources
-
     matrix = build_matrix(args)
     flag = "--scheduler" if args.scheduler else "--scheduler-file" if args.scheduler_file else ENV_ADDRESS
     args.scheduler, args.scheduler_file = scheduler_from_env(args.scheduler, args.scheduler_file)
@@ -101,8 +99,6 @@ def run_command(args):
               "and --resume will run them again", file=sys.stderr)
         code = 1
     if not args.no_report:
-        from bench.show.report import plots_and_report
-
         ok, messages = plots_and_report(summary.run_dir)
         for message in messages:
             print(message, file=sys.stderr if message.startswith("dcm-bench: error") else sys.stdout)

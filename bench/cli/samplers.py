@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from bench.run.denoisers import describe_denoisers
+from bench.run.registry import describe_registry
+
 
 def register(subparsers):
     s = subparsers.add_parser("samplers", help="list samplers, reconstructors, denoisers and the spec syntax",
@@ -11,9 +14,6 @@ def register(subparsers):
 
 
 def samplers_command(args):
-    from bench.run.denoisers import describe_denoisers
-    from bench.run.registry import describe_registry
-
     lines = describe_registry()
     # Denoisers go before the spec-syntax lines that close the listing.
     at = next((k for k, line in enumerate(lines) if line.startswith("Spec syntax")), len(lines))

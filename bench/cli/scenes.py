@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from oracle.rendering.scenes import QUALITY, scene_info
+
 
 def register(subparsers):
     p = subparsers.add_parser("scenes", help="list the built-in scenes and quality presets",
@@ -10,8 +12,6 @@ def register(subparsers):
 
 
 def run_scenes(args):
-    from oracle.rendering.scenes import QUALITY, scene_info
-
     print("scenes:")
     for name, desc in scene_info():
         print(f"  {name:9s} {desc}")

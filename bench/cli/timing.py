@@ -4,8 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bench.run.config import nonnegative_int, positive_int
+from oracle.rendering.scenes import resolve_quality
+
 from bench.cli import invoked_command
+from bench.cost.timing import format_summary, time_scene, write_timing
+from bench.cost.timing_peers import check_peer
+from bench.run import registry
+from bench.run.config import nonnegative_int, positive_int
+from bench.run.sources import rerenderable_scene
 
 DEFAULT_TIMING_OUTPUT = Path("runs") / "timing"
 
@@ -40,13 +46,6 @@ def register(subparsers):
 
 
 def timing_command(args):
-    from oracle.rendering.scenes import resolve_quality
-
-    from bench.run import registry
-    from bench.run.sources import rerenderable_scene
-    from bench.cost.timing import format_summary, time_scene, write_timing
-    from bench.cost.timing_peers import check_peer
-
     resolve_quality(args.quality)
     spp = None if args.spp is None else positive_int(args.spp, "--spp")
     seed = nonnegative_int(args.seed, "--seed")

@@ -46,10 +46,26 @@ from pathlib import Path
 
 import numpy as np
 
+from oracle.core import PixelOracle, Reference
 from oracle.errors import ConfigError
+from oracle.io.cache import cache_paths
+from oracle.io.exr import read_reference
 from oracle.io.files import atomic_write_text, json_default, now_iso, versions
+from oracle.rendering.live import LiveMitsubaOracle, scene_parts, trace_pixels
+from oracle.rendering.render import line_buffer, reference_key, spp_passes
+from oracle.rendering.scenes import resolve_quality
+from oracle.stats import derive_seed
 
-from bench.cost.timing_peers import DEFAULT_PEER, DEFAULT_UNIT_SPP, PEER_FIELDS
+from bench.cost.timing_peers import (
+    DEFAULT_PEER,
+    DEFAULT_UNIT_SPP,
+    PEER_FIELDS,
+    adaptive_time_to_reach,
+    uniform_time_to_reach,
+)
+from bench.measure.metrics import rel_l1
+from bench.run import registry
+from bench.run.sources import output_image
 
 __all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "run_to_stage", "time_scene", "time_scenes",
            "write_timing"]
@@ -133,13 +149,6 @@ def _floor(scene, quality, work_shape, spp, full_out, scale):
     noise; this is the scale below which DCM's error cannot be told from it.
     Nothing is rendered: only an existing cache entry is read.
     """
-    from oracle.io.cache import cache_paths
-    from oracle.io.exr import read_reference
-    from oracle.rendering.render import reference_key
-
-    from bench.measure.metrics import rel_l1
-    from bench.run.sources import output_image
-
     try:
         key = reference_key(scene, quality=quality, spp=spp, work_shape=work_shape)
         path, _ = cache_paths(key)
@@ -162,9 +171,6 @@ def _load():
 def _full_render(mscene, sensor, integrator, spp, *, seed, chunk_spp):
     """Mean of a full render at ``spp`` in passes of at most ``chunk_spp``; returns (image, seconds)."""
     import mitsuba as mi
-
-    from oracle.rendering.render import spp_passes
-    from oracle.stats import derive_seed
 
     acc = None
     t0 = time.perf_counter()
@@ -220,15 +226,6 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     import sys
 
     import mitsuba as mi
-
-    from oracle.core import PixelOracle, Reference
-    from oracle.rendering.lines import line_buffer
-    from oracle.rendering.live import LiveMitsubaOracle, scene_parts, trace_pixels
-    from oracle.rendering.scenes import resolve_quality
-
-    from bench.run import registry
-    from bench.measure.metrics import rel_l1
-    from bench.run.sources import output_image
 
     preset = resolve_quality(quality)
     spp = int(preset["spp"] if spp is None else spp)
@@ -288,8 +285,6 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
     ratio = dcm_s / full_s if full_s > 0 else math.nan
     peer_result = {k: math.nan for k in PEER_FIELDS}
     if peers:
-        from bench.cost.timing_peers import adaptive_time_to_reach, uniform_time_to_reach
-
         say(f"{desc.name}: uniform spp and {peer} up to DCM's rel L1 {err:.4f}")
         peer_result.update(uniform_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
                                                  scale=scale, chunk_spp=chunk_spp, say=say))

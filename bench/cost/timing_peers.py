@@ -34,6 +34,13 @@ import time
 import numpy as np
 
 from oracle.errors import ConfigError
+from oracle.rendering.live import LiveMitsubaOracle
+from oracle.stats import derive_seed
+
+from bench.measure.metrics import rel_l1
+from bench.run import registry
+from bench.run.registry import parse_spec
+from bench.run.sources import output_image
 
 __all__ = ["DEFAULT_PEER", "PEER_FIELDS", "uniform_time_to_reach", "adaptive_time_to_reach"]
 
@@ -52,8 +59,6 @@ PEER_FIELDS = (
 
 def check_peer(spec=None):
     """The adaptive peer's spec (default :data:`DEFAULT_PEER`); anything but an ``adaptive-spp`` spec is refused."""
-    from bench.run.registry import parse_spec
-
     peer = spec or DEFAULT_PEER
     if parse_spec(peer).sampler != "adaptive-spp":
         raise ConfigError(f"--peer: expected an adaptive-spp spec, got {peer!r}")
@@ -97,11 +102,6 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
         of all passes), ``uniform_spp``, ``uniform_reached``, ``uniform_rel_l1``.
     """
     import mitsuba as mi
-
-    from oracle.stats import derive_seed
-
-    from bench.measure.metrics import rel_l1
-    from bench.run.sources import output_image
 
     acc = None
     done = 0
@@ -149,8 +149,6 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
         ``adaptive_threshold`` (of that run), ``adaptive_tries`` and
         ``adaptive_tries_s`` (the time of the runs before it).
     """
-    from bench.run import registry
-
     # At small spp (tests, ci quality) the pass shrinks so that a few passes still fit under spp.
     unit_spp = max(1, min(int(unit_spp), spp // 8))
     if spp % unit_spp:
@@ -177,12 +175,6 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
 
 
 def _adaptive_run(text, mscene, sensor, integrator, full_out, target, *, unit_spp, seed, scale, lines, say):
-    from oracle.rendering.live import LiveMitsubaOracle
-
-    from bench.run import registry
-    from bench.measure.metrics import rel_l1
-    from bench.run.sources import output_image
-
     oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, spp=unit_spp, seed=seed + 7919,
                                lines=lines, ids=False)
     smp = registry.make_sampler(text)

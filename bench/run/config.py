@@ -27,8 +27,10 @@ from importlib import resources
 from pathlib import Path
 
 from oracle.errors import ConfigError
+from oracle.rendering.scenes import QUALITY
 
 from bench.run.registry import SamplerSpec, parse_specs
+from bench.run.suites import resolve_scenes
 
 try:
     import tomllib
@@ -171,8 +173,6 @@ def _spec_list(value):
 
 
 def _validated(fields):
-    from oracle.rendering.scenes import QUALITY
-
     quality = fields.get("quality", "default")
     if quality not in QUALITY:
         raise ConfigError(f"quality: expected one of {', '.join(QUALITY)}, got {quality!r}")
@@ -182,8 +182,6 @@ def _validated(fields):
     scenes = _str_list("scenes", fields["scenes"])
     labels, entries = tuple(fields.get("scene_labels") or ()), tuple(fields.get("scene_entries") or ())
     if len(labels) != len(scenes) or len(entries) != len(scenes):
-        from bench.run.suites import resolve_scenes
-
         resolved = resolve_scenes(scenes, base=fields.get("base"))
         scenes = tuple(r.scene for r in resolved)
         labels = tuple(r.label for r in resolved)

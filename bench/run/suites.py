@@ -28,6 +28,9 @@ import os
 from pathlib import Path
 
 from oracle.errors import ConfigError
+from oracle.rendering.scenes import SCENES
+
+from bench.run.sources import scene_source
 
 __all__ = ["SCENE_SUFFIXES", "SuiteScene", "resolve_scenes", "matrix_sources"]
 
@@ -143,8 +146,6 @@ def resolve_scenes(entries, *, base=None):
     ConfigError
         An entry that names nothing, with the entry and the base folder.
     """
-    from oracle.rendering.scenes import SCENES
-
     if isinstance(entries, (str, Path)):
         entries = [entries]
     base = Path.cwd() if base is None else Path(base).resolve()
@@ -172,8 +173,6 @@ def matrix_sources(matrix):
     -------
     sources : list of SceneSource
     """
-    from bench.run.sources import scene_source
-
     out = []
     labels = matrix.scene_labels or (None,) * len(matrix.scenes)
     entries = matrix.scene_entries or (None,) * len(matrix.scenes)
