@@ -467,6 +467,11 @@ def test_office_in_cornells_slot_is_rendered_again(tmp_path, capsys, monkeypatch
     assert len(err) == 1 and "made for another key (scene is 'office', the key says 'cornell')" in err[0], err
     refs = json.loads((out / "references.json").read_text())
     assert refs["cornell"]["meta"]["scene"] == "cornell"
+    # The mended entry is a plain hit: the stamps of a real render agree with its key.
+    mtime = cornell.stat().st_mtime_ns
+    assert cli.main(["run", "--scene", "cornell", "--quality", "ci", "--sampler", "random", "--checkpoints", "5",
+                     "--no-report", "-o", str(tmp_path / "again")]) == 0
+    assert capsys.readouterr().err.strip() == "" and cornell.stat().st_mtime_ns == mtime
     account("cache: another scene's file in the slot (Mitsuba)", {}, [])
 
 
