@@ -108,6 +108,16 @@ def test_pngs_go_into_cwd_not_beside_the_input(tmp_path, monkeypatch, capsys):
     assert f"wrote {cwd / 'toy_rgb.png'}" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
+def test_bad_exposure_is_one_error_line(tmp_path, capsys, value):
+    path = write_reference(tmp_path / "toy.exr", small_reference())
+    assert main(["inspect", str(path), f"--exposure={value}", "-o", str(tmp_path / "p")]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert err == f"dcm-bench: error: --exposure: expected a positive finite number, got {float(value):g}\n"
+    assert not list(tmp_path.glob("p_*"))
+
+
 def test_unreadable_file_gives_one_error_line(tmp_path, capsys):
     bad = tmp_path / "bad.exr"
     bad.write_bytes(b"not an image at all")

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+
+from oracle.errors import ConfigError
 from oracle.io.exr import read_and_inspect
 
 from bench.show.inspection import describe, preview_prefix, write_previews
@@ -33,6 +36,8 @@ def register(subparsers):
 
 
 def run(args):
+    if args.exposure is not None and not (math.isfinite(args.exposure) and args.exposure > 0):
+        raise ConfigError(f"--exposure: expected a positive finite number, got {args.exposure:g}")
     ref, info = read_and_inspect(args.file, allow_nonfinite=True)
     lines = describe(info, ref)
     written = []
