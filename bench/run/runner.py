@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import errno
 import multiprocessing
 import os
 import shlex
+import shutil
 import socket
 import subprocess
 import sys
@@ -25,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from oracle.core import Reference
-from oracle.errors import ConfigError, SamplerError
+from oracle.errors import ConfigError, DcmBenchError, SamplerError, SceneError
 from oracle.io.files import (
     atomic_save_npz,
     now_iso,
@@ -40,8 +42,10 @@ from bench.store.layout import RunLayout
 from bench.run.sources import SceneSource, load_reference, output_image, reference_floor, scale_of, scene_source
 from bench.store.results import (
     COLUMNS,
+    RowsNotWritten,
     append_rows,
     check_header,
+    check_outputs,
     completed_runs,
     update_json,
 )
@@ -116,17 +120,63 @@ def _run_task(task):
                    layout=RunLayout(root), reference_out=ref_out, scale=scale)
 
 
-def _check_writable(root):
+def _first_missing(path):
+    """The outermost folder of ``path`` that does not exist yet (None if ``path`` exists)."""
+    path = Path(path).absolute()
+    missing = None
+    while not path.exists() and path != path.parent:
+        missing, path = path, path.parent
+    return missing
+
+
+def _check_writable(root, scenes=()):
     root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"output path {str(root)!r} is a file, not a directory")
     try:
         root.mkdir(parents=True, exist_ok=True)
-        probe = root / f".write-test.{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
     except OSError as exc:
-        raise ConfigError(f"output directory {str(root)!r} is not writable: {exc.strerror or exc}") from None
-    if not root.is_dir():
-        raise ConfigError(f"output path {str(root)!r} is not a directory")
+        why = exc.strerror or str(exc)
+        above = next((p for p in root.parents if p.exists()), None)
+        if above is not None and not above.is_dir():
+            why = f"{str(above)!r} is a file, not a directory"
+        raise ConfigError(f"output directory {str(root)!r} is not writable: {why}") from None
+    # Every file the run will write, before any work: a read-only results.csv found after the last run
+    # would cost all of it.
+    check_outputs(root, scenes)
+
+
+_FULL_OR_READ_ONLY = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM)
+
+
+def _remove_made(root, created):
+    """Remove run directory ``root`` and the empty folders above it up to ``created``, if this call made them
+    and no row reached it."""
+    root = Path(root).absolute()
+    if created is None or (root / "results.csv").exists():
+        return
+    shutil.rmtree(root, ignore_errors=True)
+    for folder in root.parents:
+        if not folder.is_relative_to(created):
+            break
+        try:
+            folder.rmdir()
+        except OSError:
+            break  # not empty: another run's, keep it
+
+
+# Below this many output pixels a side, SSIM has no window (and the other metrics little meaning).
+_MIN_OUTPUT_SIDE = 3
+
+
+def _check_scorable(label, work_shape, out_shape, scale):
+    if min(out_shape[:2]) >= _MIN_OUTPUT_SIDE:
+        return
+    h, w = work_shape
+    n = _MIN_OUTPUT_SIDE
+    need = f"{n}x{n} pixels" if scale == 1 else (f"{n}x{n} output pixels (a {n * scale}x{n * scale} work image "
+                                                 f"at filter-down scale {scale})")
+    raise SceneError(f"scene {label!r}: its {h}x{w} image is too small to score; the metrics need at least {need}")
 
 
 def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="default", jobs=1, resume=False,
@@ -190,18 +240,31 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     if dupes:
         raise ConfigError(f"scenes: two scenes share the label(s) {', '.join(dupes)}; rename a file")
     layout = RunLayout(out_dir)
-    _check_writable(layout.root)
-    check_header(layout.results)
-    show = sys.stderr.isatty() if progress is None else bool(progress)
+    created = _first_missing(layout.root)
     client, own_client = None, False
-    if scheduler is not None or scheduler_file is not None:
-        if scheduler is not None and not isinstance(scheduler, (str, Path)):
-            client = scheduler
-        else:
-            client, own_client = connect(scheduler, scheduler_file=scheduler_file), True
     try:
+        _check_writable(layout.root, labels)
+        check_header(layout.results)
+        show = sys.stderr.isatty() if progress is None else bool(progress)
+        if scheduler is not None or scheduler_file is not None:
+            if scheduler is not None and not isinstance(scheduler, (str, Path)):
+                client = scheduler
+            else:
+                client, own_client = connect(scheduler, scheduler_file=scheduler_file), True
         return _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, jobs, resume, show,
                            command, matrix_name, config, client)
+    except OSError as exc:
+        if exc.errno not in _FULL_OR_READ_ONLY:
+            raise
+        # A disk that fills, or turns read-only, while the run sets up or ends: the user's to mend, not a bug.
+        _remove_made(layout.root, created)
+        raise ConfigError(f"{exc.filename or layout.root}: {exc.strerror}") from None
+    except DcmBenchError as exc:
+        # A refusal before any row (a scene too small, a header the reader refuses) leaves no folder behind
+        # that this call made.
+        if not isinstance(exc, RowsNotWritten):
+            _remove_made(layout.root, created)
+        raise
     finally:
         if own_client:
             client.close()
@@ -217,6 +280,7 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
         ref, path = load_reference(src, progress=show, client=client)
         scale = scale_of(ref)
         ref_out = output_image(ref.radiance, scale=scale)
+        _check_scorable(src.label, ref.shape, ref_out.shape, scale)
         floor = reference_floor(ref, scale=scale, ref_out=ref_out)
         loaded[src.label] = (src, ref, path, ref_out, scale, floor)
         layout.scene_dir(src.label).mkdir(parents=True, exist_ok=True)
@@ -346,7 +410,12 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
     finally:
         bar.close()
         end = now_iso()
-        update_json(layout.manifest, lambda m: _finish_manifest(m, invocation["invocation"], end, status))
+        try:
+            update_json(layout.manifest, lambda m: _finish_manifest(m, invocation["invocation"], end, status))
+        except OSError:
+            # The disk that refused the rows refuses this too; the error on its way says where the rows are.
+            if status == "complete":
+                raise
     return RunSummary(layout.root, len(tasks), skipped, len(failures), failures)
 
 
