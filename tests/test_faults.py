@@ -415,6 +415,8 @@ def _damage(kind, exr, sidecar, tmp_path):
         exr.write_bytes(b"")
     elif kind == "garbage key file":
         sidecar.write_text("{not json")
+    elif kind == "deleted key file":
+        sidecar.unlink()
     elif kind.startswith("swapped"):
         what = kind.split(" ", 1)[1]
         other = {"scene": {"scene": "office"}, "spp": {"spp": 64}, "quality": {"quality": "default"},
@@ -426,7 +428,7 @@ def _damage(kind, exr, sidecar, tmp_path):
 
 
 @pytest.mark.parametrize("kind", ["truncated", "emptied", "swapped scene", "swapped spp", "swapped quality",
-                                  "swapped size", "swapped renderer", "garbage key file"])
+                                  "swapped size", "swapped renderer", "garbage key file", "deleted key file"])
 def test_damaged_cache_entry_is_noticed_in_one_line(tmp_path, capsys, kind):
     produce = Producer(CACHE_KEY)
     ref, exr = cached_reference(CACHE_KEY, produce, cache_dir=tmp_path)
@@ -436,7 +438,7 @@ def test_damaged_cache_entry_is_noticed_in_one_line(tmp_path, capsys, kind):
     capsys.readouterr()
     again, path = cached_reference(CACHE_KEY, produce, cache_dir=tmp_path)
     line = one_line(capsys.readouterr().err)
-    if kind == "garbage key file":
+    if kind.endswith("key file"):
         assert produce.calls == 1 and "rewrote the cache key file" in line  # the EXR is good: served
     else:
         assert produce.calls == 2 and "producing it again" in line
@@ -447,7 +449,7 @@ def test_damaged_cache_entry_is_noticed_in_one_line(tmp_path, capsys, kind):
     assert again.meta["scene"] == "cornell"
     # The mended entry is served silently next time.
     cached_reference(CACHE_KEY, produce, cache_dir=tmp_path)
-    assert capsys.readouterr().err == "" and produce.calls == (1 if kind == "garbage key file" else 2)
+    assert capsys.readouterr().err == "" and produce.calls == (1 if kind.endswith("key file") else 2)
     account(f"cache entry {kind}", {}, [])
 
 

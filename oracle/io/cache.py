@@ -135,17 +135,20 @@ def _try_read(path, key, *, quiet=False):
 
 def _repair_key_file(json_path, key):
     """Rewrite the key file beside a good entry when it is missing, garbage or another key's."""
-    text = json.dumps(json.loads(_canonical(key)), indent=2, sort_keys=True) + "\n"
+    want = json.loads(_canonical(key))
+    missing = not json_path.is_file()
+    if not missing:
+        try:
+            if json.loads(json_path.read_text(encoding="utf-8")) == want:
+                return
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            pass
     try:
-        if json_path.is_file() and json_path.read_text(encoding="utf-8") == text:
-            return
-    except (OSError, UnicodeDecodeError):
-        pass
-    try:
-        atomic_write_text(json_path, text)
+        atomic_write_text(json_path, json.dumps(want, indent=2, sort_keys=True) + "\n")
     except OSError:
         return  # a read-only shared cache: the EXR is still good, the key file is only for people
-    _notice(f"rewrote the cache key file {json_path}, which did not hold this entry's key")
+    what = "was missing" if missing else "did not hold this entry's key"
+    _notice(f"rewrote the cache key file {json_path}, which {what}")
 
 
 def cached_reference(key, produce, *, cache_dir=None):
