@@ -20,14 +20,14 @@ import time
 
 import numpy as np
 
+from oracle.rendering.render import make_sensor, resolve_scene, scene_integrator, to_mitsuba
+from oracle.rendering.variant import variant
+
 __all__ = ["render_noisy", "denoise_pyoidn", "denoise_mitsuba_oidn", "main"]
 
 
 def render_noisy(scene, shape, spp, *, seed=7):
     """A colour-only render of a built-in scene at ``spp``, (H, W, 3) float32."""
-    from oracle.rendering.render import make_sensor, resolve_scene, scene_integrator, to_mitsuba
-    from oracle.rendering.variant import variant
-
     variant()
     import mitsuba as mi
 

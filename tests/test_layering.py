@@ -94,10 +94,7 @@ GRAPH_PACKAGES = ("oracle", "dcm", "baselines", "bench", "studies")
 ALLOWED_CIRCLES = ()
 # Project imports inside a function that stay there, as (module, imported module, reason). Only a heavy or
 # optional dependency is a reason, and the import line says so (``# deferred: mitsuba``).
-ALLOWED_IN_FUNCTION = (
-    ("studies.oidn_bindings", "oracle.rendering.render", "renders only when the study is run, not on import"),
-    ("studies.oidn_bindings", "oracle.rendering.variant", "renders only when the study is run, not on import"),
-)
+ALLOWED_IN_FUNCTION = ()
 # The rooms of bench, bottom to top: a module may import its own room and the rooms below, never above.
 ROOMS = ("measure", "store", "run", "score", "show", "cost", "cli")
 
