@@ -79,6 +79,10 @@ def build_parser(argv=None, *, commands=None):
     return parser
 
 
+def _ignore_unraisable(unraisable):
+    pass
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
@@ -90,6 +94,10 @@ def main(argv=None):
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("dcm-bench: interrupted", file=sys.stderr)
+        # What Ctrl-C cut short may complain when it is collected (an llvmlite object numba was building
+        # prints "Exception ignored in ... __del__" and a traceback at exit); the rows are on disk and the line
+        # above says what happened.
+        sys.unraisablehook = _ignore_unraisable
         return 130
     except DcmBenchError as exc:
         print(f"dcm-bench: error: {exc}", file=sys.stderr)
