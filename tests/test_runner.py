@@ -165,6 +165,25 @@ def test_artifacts_references_and_manifest(tmp_path):
     assert man["versions"]["numpy"] == np.__version__
 
 
+def test_parsed_specs_and_their_text_give_the_same_rows_manifest_and_resume(tmp_path):
+    from bench.run.config import parse_checkpoints
+
+    text = run_tiny(tmp_path / "text", ["random", " random + linear ", "random"], checkpoints="20,5")
+    specs = registry.parse_specs(["random", "random+linear"])
+    parsed = run_tiny(tmp_path / "specs", specs, checkpoints=parse_checkpoints("5,20"))
+    assert (text.n_runs, parsed.n_runs) == (2, 2)
+    same = ("scene", "sampler", "params", "seed", "checkpoint_pct", "n_evaluated", "rel_l1", "psnr", "status")
+    rows = [[{k: r[k] for k in same} for r in results.read_results(d / "results.csv")]
+            for d in (tmp_path / "text", tmp_path / "specs")]
+    assert sorted(rows[0], key=str) == sorted(rows[1], key=str)
+    assert {r["sampler"] for r in rows[1]} == {"random", "random+linear"}
+    man = json.loads((tmp_path / "specs" / "manifest.json").read_text())
+    assert man["samplers"] == ["random", "random+linear"] and man["checkpoints"] == [5.0, 20.0]
+    # Rows on disk are text; a resumed run of specs finds them complete.
+    again = run_tiny(tmp_path / "specs", specs, checkpoints=(5, 20), resume=True)
+    assert (again.n_runs, again.n_skipped) == (0, 2)
+
+
 def test_failed_run_gives_error_rows_and_is_rerun_on_resume(tmp_path, flaky_plugin, monkeypatch):
     monkeypatch.setenv("FLAKY_FAIL_AT", "3")
     summary = run_tiny(tmp_path, ["random", "flaky"])

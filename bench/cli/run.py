@@ -10,8 +10,8 @@ from oracle.errors import ConfigError
 
 from bench.cli import invoked_command
 from bench.run.cluster import ENV_ADDRESS, scheduler_from_env
-from bench.run.config import get_matrix, parse_checkpoints, positive_int
-from bench.run.runner import parse_specs, run_matrix
+from bench.run.config import get_matrix, positive_int
+from bench.run.runner import run_matrix
 from bench.run.sources import with_xml_options
 from bench.run.suites import matrix_sources
 from bench.show.report import plots_and_report
@@ -59,12 +59,16 @@ def register(subparsers):
 
 
 def build_matrix(args):
-    """The matrix of ``args.config``/``args.matrix`` with the command-line flags applied."""
+    """The matrix of ``args.config``/``args.matrix`` with the command-line flags applied.
+
+    This is where ``--sampler`` and ``--checkpoints`` text is parsed (by the matrix), once: the
+    runner gets :class:`~bench.run.registry.SamplerSpec` objects and a tuple of floats.
+    """
     matrix = get_matrix(args.matrix, path=args.config)
     return matrix.replace(
         scenes=args.scene,
         samplers=args.sampler,
-        checkpoints=None if args.checkpoints is None else parse_checkpoints(args.checkpoints),
+        checkpoints=args.checkpoints,
         seeds=None if args.seeds is None else positive_int(args.seeds, "--seeds"),
         quality=args.quality,
         jobs=None if args.jobs is None else positive_int(args.jobs, "--jobs"),
@@ -77,8 +81,6 @@ def run_command(args):
     args.scheduler, args.scheduler_file = scheduler_from_env(args.scheduler, args.scheduler_file)
     if args.jobs is not None and (args.scheduler or args.scheduler_file):
         raise ConfigError(f"--jobs runs on this machine, {flag} on a Dask cluster; give one of them")
-    # Validate names before anything renders.
-    parse_specs(matrix.samplers)
     sources = with_xml_options(matrix_sources(matrix), size=args.size, defines=args.define, sensor=args.sensor)
     out = Path(args.output) if args.output else DEFAULT_OUTPUT
     # A plain kill ends the run like Ctrl-C: finished rows are on disk already, the manifest says "interrupted".

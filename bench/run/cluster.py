@@ -183,7 +183,8 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
     Parameters
     ----------
     client : distributed.Client
-    tasks : list of (label, spec, seed)
+    tasks : list of (label, SamplerSpec, seed)
+        The specs are pickled to the workers as they are (text is parsed there).
     references : dict of str to (Reference, quality)
         By scene label.
     checkpoints : tuple of float

@@ -27,16 +27,16 @@ from pathlib import Path
 import numpy as np
 
 from oracle.core import Reference
-from oracle.errors import ConfigError, DcmBenchError, SamplerError, SceneError
+from oracle.errors import ConfigError, DcmBenchError, SceneError
 from oracle.io.files import (
     atomic_save_npz,
     now_iso,
     versions,
 )
 
-from bench.run import registry
 from bench.run.cluster import connect, run_on_cluster, write_files
 from bench.run.config import parse_checkpoints, parse_seeds
+from bench.run.registry import parse_specs
 from bench.run.single import run_one
 from bench.store.layout import RunLayout
 from bench.run.sources import SceneSource, load_reference, output_image, reference_floor, scale_of, scene_source
@@ -51,28 +51,10 @@ from bench.store.results import (
 )
 
 __all__ = [
+    "RunSettings",
     "RunSummary",
-    "parse_specs",
     "run_matrix",
 ]
-
-def parse_specs(samplers):
-    """Canonical texts of sampler specs, deduplicated, each validated by the registry.
-
-    A registered plugin whose module cannot be imported is reported as a
-    ``ValueError`` naming the spec, like an unknown name.
-    """
-    if isinstance(samplers, str):
-        samplers = [samplers]
-    out = []
-    for s in samplers:
-        try:
-            out.append(registry.parse_spec(s).text)
-        except ImportError as exc:
-            raise SamplerError(f"sampler {str(s)!r} is registered but cannot be loaded: {exc}") from None
-    if not out:
-        raise ConfigError("samplers: expected at least one sampler spec")
-    return list(dict.fromkeys(out))
 
 
 # -- manifest and references.json ---------------------------------------------------------------------------------
@@ -87,6 +69,40 @@ def _git_revision():
 
 
 # -- the matrix --------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """What a matrix runs and records besides its scenes, parsed and validated once by :func:`run_matrix`.
+
+    Parameters
+    ----------
+    specs : tuple of SamplerSpec
+    checkpoints : tuple of float
+        Sorted, in (0, 100].
+    seeds : tuple of int
+    quality : str
+        Preset of rendered scenes.
+    jobs : int
+        Worker processes (unused on a cluster).
+    resume : bool
+        Skip runs already complete in the run directory.
+    progress : bool
+        Show the progress bar (and the renderer's).
+    command, matrix_name, config : str or None
+        Recorded in the manifest.
+    """
+
+    specs: tuple
+    checkpoints: tuple
+    seeds: tuple
+    quality: str = "default"
+    jobs: int = 1
+    resume: bool = False
+    progress: bool = False
+    command: str | None = None
+    matrix_name: str | None = None
+    config: str | None = None
 
 
 @dataclasses.dataclass
@@ -193,8 +209,9 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
         Run directory (created); see :mod:`bench.store.layout`.
     scenes : sequence
         Items accepted by :func:`bench.run.sources.scene_source` (names, paths, ``(label, Reference)``).
-    samplers : sequence of str
-        Registry specs, e.g. ``"dcm"``, ``"random+linear"``, ``"dcm[tc=0.1]"``.
+    samplers : sequence of SamplerSpec or str
+        Specs (a :class:`~bench.run.config.Matrix`'s), or their text, e.g. ``"dcm"``,
+        ``"random+linear"``, ``"dcm[tc=0.1]"``, parsed here by :func:`bench.run.registry.parse_specs`.
     checkpoints : str or sequence of float
         Percentages in (0, 100].
     seeds : int or sequence of int, optional
@@ -227,7 +244,7 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     seeds = parse_seeds(seeds)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
-    specs = parse_specs(samplers)
+    specs = parse_specs(samplers)  # SamplerSpec objects pass through; text is parsed here, once
     if isinstance(scenes, (str, Path, Reference)) or (
         isinstance(scenes, tuple) and len(scenes) == 2 and isinstance(scenes[1], Reference)
     ):
@@ -245,14 +262,16 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     try:
         _check_writable(layout.root, labels)
         check_header(layout.results)
-        show = sys.stderr.isatty() if progress is None else bool(progress)
+        settings = RunSettings(specs, checkpoints, seeds, quality=quality, jobs=jobs, resume=bool(resume),
+                               progress=sys.stderr.isatty() if progress is None else bool(progress),
+                               command=command, matrix_name=matrix_name,
+                               config=None if config is None else str(config))
         if scheduler is not None or scheduler_file is not None:
             if scheduler is not None and not isinstance(scheduler, (str, Path)):
                 client = scheduler
             else:
                 client, own_client = connect(scheduler, scheduler_file=scheduler_file), True
-        return _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, jobs, resume, show,
-                           command, matrix_name, config, client)
+        return _run_matrix(layout, sources, settings, client)
     except OSError as exc:
         if exc.errno not in _FULL_OR_READ_ONLY:
             raise
@@ -270,9 +289,11 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
             client.close()
 
 
-def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, jobs, resume, show, command,
-                matrix_name, config, client):
+def _run_matrix(layout, sources, settings, client):
     from tqdm import tqdm
+
+    labels = [s.label for s in sources]
+    specs, checkpoints, seeds, show = settings.specs, settings.checkpoints, settings.seeds, settings.progress
 
     # References first: a NaN radiance or an unreadable file fails before any sampler runs.
     loaded = {}
@@ -305,20 +326,20 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
     started = now_iso()
     invocation = {
         "invocation": f"{socket.gethostname()}:{os.getpid()}:{time.time_ns()}",
-        "command": command if command is not None else shlex.join(sys.argv),
-        "matrix": matrix_name,
-        "config": None if config is None else str(config),
+        "command": settings.command if settings.command is not None else shlex.join(sys.argv),
+        "matrix": settings.matrix_name,
+        "config": settings.config,
         "scenes": labels,
         "scene_sources": {s.label: {"kind": s.kind, "source": None if s.kind == "object" else str(s.value),
                                     "entry": s.entry or None,
                                     **({"options": s.render_options()} if s.options else {})} for s in sources},
-        "samplers": specs,
+        "samplers": [str(spec) for spec in specs],
         "checkpoints": list(checkpoints),
         "seeds": list(seeds),
-        "quality": quality,
-        "jobs": jobs,
+        "quality": settings.quality,
+        "jobs": settings.jobs,
         **({} if client is None else {"scheduler": client.scheduler.address}),
-        "resume": bool(resume),
+        "resume": settings.resume,
         "git_revision": _git_revision(),
         "references": {label: v[1].digest() for label, v in loaded.items()},
         "start_time": started,
@@ -338,12 +359,13 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
 
     update_json(layout.manifest, add_manifest)
 
-    done = completed_runs(layout.root, checkpoints) if resume else set()
+    # results.csv holds the specs' canonical text, which is what a spec is equal by.
+    done = completed_runs(layout.root, checkpoints) if settings.resume else set()
     tasks, skipped = [], 0
     for label in labels:
         for spec in specs:
             for seed in seeds:
-                if (label, spec, seed) in done:
+                if (label, str(spec), seed) in done:
                     skipped += 1
                     continue
                 tasks.append((label, spec, seed))
@@ -358,7 +380,7 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
         append_rows(layout.root, rows)
         errors = [r["error"] for r in rows if r["status"] != "ok"]
         if errors:
-            failures.append((label, spec, seed, errors[0]))
+            failures.append((label, str(spec), seed, errors[0]))
             bar.write(f"dcm-bench: run failed: {label} {spec} seed {seed}: {errors[0]}", file=sys.stderr)
         bar.update(1)
 
@@ -368,7 +390,7 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
                            checkpoints, record=record, bar=bar,
                            error_rows=lambda label, spec, seed, exc: _error_rows(loaded[label], spec, seed,
                                                                                  checkpoints, exc))
-        elif jobs == 1 or len(tasks) <= 1:
+        elif settings.jobs == 1 or len(tasks) <= 1:
             for label, spec, seed in tasks:
                 src, ref, _, ref_out, scale, _ = loaded[label]
                 bar.set_postfix_str(f"{label} {spec} s{seed}")
@@ -386,7 +408,8 @@ def _run_matrix(layout, sources, labels, specs, checkpoints, seeds, quality, job
             for label, (src, ref, path, *_rest) in loaded.items():
                 worker_src[label] = src if path is None else SceneSource(label, "exr", str(path), src.quality)
             ctx = multiprocessing.get_context("spawn")
-            with concurrent.futures.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+            n_workers = min(settings.jobs, len(tasks))
+            with concurrent.futures.ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as pool:
                 futures = {
                     pool.submit(_run_task, (worker_src[label], spec, seed, checkpoints, str(layout.root))):
                         (label, spec, seed)
@@ -433,7 +456,7 @@ def _error_rows(entry, spec, seed, checkpoints, exc):
     rows = []
     for pct in checkpoints:
         row = {c: "" for c in COLUMNS}
-        row.update(scene=src.label, sampler=spec, params="", seed=seed, checkpoint_pct=pct, quality=src.quality,
+        row.update(scene=src.label, sampler=str(spec), params="", seed=seed, checkpoint_pct=pct, quality=src.quality,
                    work_height=ref.shape[0], work_width=ref.shape[1], status="error", error=message)
         rows.append(row)
     return rows

@@ -19,7 +19,6 @@ from oracle.io.files import atomic_save_npz, atomic_write_text
 
 from bench.measure.metrics import compute_metrics, rel_l1, rel_l2
 from bench.run import registry
-from bench.run.config import parse_checkpoints
 from bench.run.sources import output_image, scale_of
 from bench.store.results import COLUMNS
 
@@ -49,10 +48,12 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
     ----------
     reference : Reference
         Finite work-image reference.
-    spec : str or registry.Spec
+    spec : SamplerSpec or str
+        The spec, as the runner parsed it; text (from a script) is parsed here.
     seed : int
-    checkpoints : sequence of float
-        Percentages in (0, 100]; the run goes once to the largest.
+    checkpoints : tuple of float
+        Sorted percentages in (0, 100], as :func:`bench.run.config.parse_checkpoints`
+        returns them (not parsed again); the run goes once to the largest.
     scene : str
         Label written in the ``scene`` column.
     quality : str, optional
@@ -72,7 +73,6 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
         One per checkpoint, keyed by :data:`COLUMNS`. A failure does not
         raise: checkpoints after it get ``status="error"`` rows.
     """
-    checkpoints = parse_checkpoints(checkpoints)
     scale = scale_of(reference) if scale is None else int(scale)
     if reference_out is None:
         reference_out = output_image(reference.radiance, scale=scale)
@@ -86,8 +86,8 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
     t_start = time.perf_counter()
     sampler = None
     try:
-        spec = registry.parse_spec(spec)
-        spec_text = spec.text
+        spec = registry.parse_spec(spec)  # a SamplerSpec is returned as it is
+        spec_text = str(spec)
         base.update(sampler=spec_text, params=_params_json(spec))
         oracle = PixelOracle(reference)
         sampler = registry.make_sampler(spec)
