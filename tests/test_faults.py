@@ -95,12 +95,12 @@ def comparable(rows):
     return out
 
 
-def account(fault, baseline, rows, *, kept=()):
-    """Count one fault and compare what survived it with the baseline; return (lost, doubled)."""
-    got = comparable(list(rows) + list(kept))
+def account(fault, baseline, rows):
+    """Count one fault and compare the rows that survived it with the baseline's; return (lost, doubled)."""
+    got = comparable(rows)
     lost = sum(1 for k in baseline if k not in got)
     doubled = sum(len(v) - 1 for v in got.values())
-    wrong = [k for k, v in got.items() if k in baseline and v[0] != baseline[k][0]]
+    wrong = [k for k, v in got.items() if k not in baseline or any(x != baseline[k][0] for x in v)]
     assert not wrong, f"{fault}: rows differ from the uninterrupted run's: {wrong[:3]}"
     BATTERY["faults"][fault] += 1
     BATTERY["rows_lost"] += lost
@@ -135,7 +135,7 @@ def tiny_exr(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def baseline(tmp_path_factory, tiny_exr):
-    """The uninterrupted run's comparable rows, and how long a warm run takes (for the kill moments)."""
+    """The uninterrupted run's comparable rows, and how long it takes in a child (for the kill moments)."""
     root = tmp_path_factory.mktemp("baseline")
     assert cli.main(run_args(tiny_exr, root / "a")) == 0
     assert cli.main(run_args(tiny_exr, root / "b")) == 0
