@@ -48,8 +48,8 @@ SIGGRAPH 86, its reference [16]), at work-pixel granularity: one evaluation is o
   filter of ``filter_sigma`` pixels (0.5, about one pixel wide);
   ``recon='leaf'`` skips the filter. Evaluated pixels always keep their
   values.
-- The defaults were chosen by measurement (the README's "Painter's
-  settings" gives the command and the figures): linear interpolation beats
+- The defaults were chosen by measurement (docs/results/painter-settings.md
+  gives the command and the figures): linear interpolation beats
   the filtered leaf image on rendered scenes, where it also averages the
   reference's Monte Carlo noise, and ties it on noise-free images; a lower
   ``coverage`` helps below 6 % and costs above 10 %, so 0.02 is the

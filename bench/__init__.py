@@ -1,4 +1,4 @@
-"""bench: what users run. Registry, runner, metrics, plots, HTML report and accuracy checks."""
+"""bench: what users run, in rooms (measure < store < run < score < show < cost < cli; each imports only below it)."""
 
 try:
     from importlib.metadata import version as _version

@@ -118,7 +118,7 @@ class DCMSampler(Sampler):
         ranking pass (so, like ``peaks``, only with ``chunks`` > 1, which is
         what makes that pass) and paint untested edge blocks as their quads (see
         :meth:`_centres`; not in the paper). Off by default: it trades rel L1
-        at low budgets for FLIP (README, "DCM on content it was not tuned to").
+        at low budgets for FLIP (docs/results/unseen-content.md).
     descend : int
         After each of the first ``descend`` slices (``chunks``) of the
         elementary edge blocks, take its blocks' quads through the next
@@ -576,7 +576,7 @@ class DCMSampler(Sampler):
         the most L1 first. With one chunk in random order, every edge block
         got its spacing-2 pixels before any got spacing 1, and at 6 % DCM was
         still spreading its budget evenly over some 40-60 % of the blocks
-        (measured in the README's ablation table).
+        (measured in the ablation table of docs/results/office-museum.md).
         """
         if idx.size == 0:
             return
@@ -753,8 +753,8 @@ class DCMSampler(Sampler):
         in the block interior". We end it with the quads' whole boundaries
         (the block's own and its inner cross at spacing 1) in the block's own
         round, so a block known to be complex is resolved before weaker edge
-        blocks further down the order get their boundaries (the README's
-        ablation table compares it with ``quads='cross'``). A 2x2 block's
+        blocks further down the order get their boundaries (the ablation table of
+        docs/results/office-museum.md compares it with ``quads='cross'``). A 2x2 block's
         quads are pixels, left to the next iteration.
         """
         if self.config["quads"] != "full" or lv.size < 4 or idx.size == 0:

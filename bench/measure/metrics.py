@@ -7,8 +7,8 @@ paper scores it, Section 3.3) and keeps the two relative norms on the work
 image as well.
 
 Tone mapping used by the display-referred metrics (``psnr``, ``ssim``,
-``de2000``) is :mod:`bench.measure.tonemap`'s, stated there and quoted by the
-README:
+``de2000``) is :mod:`bench.measure.tonemap`'s, stated there and quoted in
+docs/guide/metrics.md:
 
 1. exposure: both images are multiplied by ``1 / Y99``
    (:func:`~bench.measure.tonemap.exposure_scale`), where ``Y99`` is the 99th

@@ -1,0 +1,1 @@
+"""score: rows into verdicts: the leaderboard across scenes and the accuracy checks of a run."""
