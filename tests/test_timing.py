@@ -94,3 +94,23 @@ def test_cli_timing_bad_input_is_one_line(argv, match, tmp_path, capsys):
     rc = main(["timing", "--quality", "ci", "--scene", "cornell", *argv, "-o", str(tmp_path / "t")])
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("dcm-bench: error: ") and match in err and err.count("\n") == 1
+
+
+def test_timing_settings_parse_and_check_once():
+    import dataclasses
+
+    from oracle.rendering.scenes import QUALITY
+
+    s = timing.TimingSettings(quality="ci", sampler="dcm[tc=0.1]", peer="adaptive-spp[min_passes=2]")
+    assert s.spp == QUALITY["ci"]["spp"] and s.scale == QUALITY["ci"]["scale"]
+    assert s.sampler == registry.parse_spec("dcm[tc=0.1]") and str(s.peer) == "adaptive-spp[min_passes=2]"
+    assert str(timing.TimingSettings().peer) == "adaptive-spp[min_passes=4]"
+    spec = registry.parse_spec("dcm")
+    assert timing.TimingSettings(sampler=spec).sampler is spec
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.spp = 8
+    for kw, match in [({"spp": 6}, "spp must be a positive multiple of 4"), ({"chunk_spp": 2}, "at least 4"),
+                      ({"quality": "huge"}, "quality must be one of"), ({"peer": "dcm"}, "expected an adaptive-spp"),
+                      ({"sampler": "dcm[nope=1]"}, r"unknown parameter\(s\) nope")]:
+        with pytest.raises(ValueError, match=match):
+            timing.TimingSettings(**kw)

@@ -4,13 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from oracle.rendering.scenes import resolve_quality
-
 from bench.cli import invoked_command
-from bench.cost.timing import format_summary, time_scene, write_timing
+from bench.cost.timing import TimingSettings, format_summary, time_scene, write_timing
 from bench.cost.timing_peers import check_peer
-from bench.run import registry
 from bench.run.config import nonnegative_int, positive_int
+from bench.run.registry import parse_spec
 from bench.run.sources import rerenderable_scene
 
 DEFAULT_TIMING_OUTPUT = Path("runs") / "timing"
@@ -46,17 +44,17 @@ def register(subparsers):
 
 
 def timing_command(args):
-    resolve_quality(args.quality)
     spp = None if args.spp is None else positive_int(args.spp, "--spp")
     seed = nonnegative_int(args.seed, "--seed")
-    registry.parse_spec(args.sampler)
-    peer = check_peer(args.peer)
+    # The specs are parsed here, once, and the settings check the quality and spp before anything renders.
+    settings = TimingSettings(quality=args.quality, spp=spp, seed=seed, stage=args.stage,
+                              sampler=parse_spec(args.sampler), peers=not args.no_peers, peer=check_peer(args.peer),
+                              progress=True)
     scenes = [rerenderable_scene(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
     out = Path(args.output) if args.output else DEFAULT_TIMING_OUTPUT
     results = []
     for scene in scenes:
-        results.append(time_scene(scene, quality=args.quality, spp=spp, seed=seed, stage=args.stage,
-                                  sampler=args.sampler, peers=not args.no_peers, peer=peer, progress=True))
+        results.append(time_scene(scene, settings))
         # Written after every scene, so an interrupted run keeps what it measured.
         paths = write_timing(results, out, command=invoked_command())
     for line in format_summary(results, peers=not args.no_peers):

@@ -36,11 +36,13 @@ processes' load moves much less.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -61,14 +63,15 @@ from bench.cost.timing_peers import (
     DEFAULT_UNIT_SPP,
     PEER_FIELDS,
     adaptive_time_to_reach,
+    check_peer,
     uniform_time_to_reach,
 )
 from bench.measure.metrics import rel_l1
-from bench.run import registry
+from bench.run.registry import SamplerSpec, make_sampler, parse_spec
 from bench.run.sources import output_image
 
-__all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "run_to_stage", "time_scene", "time_scenes",
-           "write_timing"]
+__all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "TimingSettings", "run_to_stage", "time_scene",
+           "time_scenes", "write_timing"]
 
 #: The time target: DCM at most 1/7 of the full render's time at a relative L1 of at most 0.01 (Guo 98 reports 1/4 to 1/15).
 TARGET_RATIO = 1.0 / 7.0
@@ -181,40 +184,165 @@ def _full_render(mscene, sensor, integrator, spp, *, seed, chunk_spp):
     return (acc / spp).astype(np.float32), time.perf_counter() - t0
 
 
-def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, stage="end_4x4_blocks",
-               sampler="dcm", chunk_spp=64, peers=True, peer=DEFAULT_PEER, peer_unit_spp=DEFAULT_UNIT_SPP,
-               progress=False):
-    """Time a full render and DCM up to ``stage`` on one scene, with the live oracle.
+@dataclasses.dataclass(frozen=True)
+class TimingSettings:
+    """How :func:`time_scene` measures, the same for every scene; validated once, when built.
 
     Parameters
     ----------
-    scene : str, Path or SceneDesc
-        Built-in scene name, Mitsuba XML file or description.
     quality : {'ci', 'default', 'paper'}
-        Preset of the work shape and the reference spp.
+        Preset of the work shape, the reference spp and the output scale.
     spp : int, optional
         Samples per pixel of both the full render and each DCM pixel, a
-        multiple of 4; default the preset's reference spp.
+        multiple of 4; default (None) the preset's reference spp, filled in here.
     seed : int
         Seeds the live oracle, the full render and the sampler.
     work_shape : (2,) tuple of int, optional
         Overrides the preset's shape (tests use tiny ones).
     stage : str
         DCM stage mark at which the clock stops.
-    sampler : str
-        Sampler spec (a DCM spec; its ``stage_marks`` must name ``stage``).
+    sampler : SamplerSpec or str
+        The DCM spec timed (its ``stage_marks`` must name ``stage``); text is parsed here.
     chunk_spp : int
         Most spp of one ``mi.render`` pass of the full render (passes are
         powers of four, as the reference renderer's).
     peers : bool
         Also time uniform spp and ``peer`` up to DCM's error
         (:mod:`bench.cost.timing_peers`); their fields are NaN otherwise.
-    peer : str
-        The ``adaptive-spp`` spec of the adaptive peer.
+    peer : SamplerSpec or str
+        The ``adaptive-spp`` spec of the adaptive peer (:func:`~bench.cost.timing_peers.check_peer`).
     peer_unit_spp : int
         Samples of one pass of the adaptive peer.
     progress : bool
         One line per step on stderr.
+    """
+
+    quality: str = "default"
+    spp: int | None = None
+    seed: int = 0
+    work_shape: tuple | None = None
+    stage: str = "end_4x4_blocks"
+    sampler: SamplerSpec | str = "dcm"
+    chunk_spp: int = 64
+    peers: bool = True
+    peer: SamplerSpec | str = DEFAULT_PEER
+    peer_unit_spp: int = DEFAULT_UNIT_SPP
+    progress: bool = False
+
+    def __post_init__(self):
+        preset = resolve_quality(self.quality)
+        spp = int(preset["spp"] if self.spp is None else self.spp)
+        if spp < 4 or spp % 4:
+            # The reference sensor's ldsampler renders at least 4 spp per pass, in powers of four.
+            raise ConfigError(f"spp must be a positive multiple of 4 (the full render's ldsampler), got {spp}")
+        if int(self.chunk_spp) < 4:
+            raise ConfigError(f"chunk_spp must be at least 4, got {self.chunk_spp}")
+        fields = {"spp": spp, "chunk_spp": int(self.chunk_spp), "seed": int(self.seed),
+                  "sampler": parse_spec(self.sampler), "peer": check_peer(self.peer),
+                  "work_shape": None if self.work_shape is None else tuple(int(v) for v in self.work_shape)}
+        for name, value in fields.items():
+            object.__setattr__(self, name, value)
+
+    @property
+    def scale(self):
+        """The preset's filter-down factor of the output image (before a too-small image falls back to 1)."""
+        return int(resolve_quality(self.quality)["scale"])
+
+
+@dataclasses.dataclass
+class _LiveScene:
+    """A scene ready to time: its Mitsuba parts, its line buffer and a live oracle on it."""
+
+    mscene: object
+    sensor: object
+    integrator: object
+    desc: object
+    lines: object
+    lines_s: float
+    oracle: object
+    scale: int
+
+    @property
+    def shape(self):
+        return tuple(int(v) for v in self.desc.work_shape)
+
+
+def _live_scene(scene, settings):
+    """Mitsuba parts, the line buffer (timed: the paper takes it from a hardware renderer) and the live oracle."""
+    mscene, sensor, integrator, table, desc = scene_parts(scene, quality=settings.quality,
+                                                          work_shape=settings.work_shape)
+    H, W = (int(v) for v in desc.work_shape)
+    t0 = time.perf_counter()
+    lines = line_buffer(desc, (H, W))
+    lines_s = time.perf_counter() - t0
+    oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, id_table=table, lines=lines,
+                               spp=settings.spp, seed=settings.seed,
+                               meta={"scene": desc.name, "work_shape": f"{H}x{W}"})
+    scale = settings.scale if H >= settings.scale and W >= settings.scale else 1
+    return _LiveScene(mscene, sensor, integrator, desc, lines, lines_s, oracle, scale)
+
+
+def _warm_up(live, spec):
+    """Compile (or load from ~/.drjit and numba's cache) both paths' kernels outside the clocks; returns seconds."""
+    import mitsuba as mi
+
+    H, W = live.shape
+    t0 = time.perf_counter()
+    mi.render(live.mscene, sensor=live.sensor, integrator=live.integrator, spp=4, seed=1)
+    trace_pixels(live.mscene, np.arange(8) % H, np.arange(8) % W, 1, sensor=live.sensor, integrator=live.integrator)
+    # The sampler's numba kernels too, on a tiny converged image.
+    rng = np.random.default_rng(0)
+    tiny = Reference(np.repeat(rng.random((24, 36, 1), np.float32), 3, axis=2))
+    make_sampler(spec).bind(PixelOracle(tiny), seed=0).run_to(24 * 36)
+    return time.perf_counter() - t0
+
+
+def _time_full(live, settings):
+    """The full render, timed on the wall and the process's CPU clocks: (image, wall s, CPU s)."""
+    c0 = time.process_time()
+    full, full_s = _full_render(live.mscene, live.sensor, live.integrator, settings.spp, seed=settings.seed,
+                                chunk_spp=settings.chunk_spp)
+    return full, full_s, time.process_time() - c0
+
+
+def _time_sampler(live, settings):
+    """The sampler on the live oracle up to ``settings.stage``, then its reconstruction, timed."""
+    smp = make_sampler(settings.sampler)
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    smp.bind(live.oracle, seed=settings.seed)
+    reached = run_to_stage(smp, settings.stage)
+    run_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    work = smp.reconstruct()
+    reconstruct_s = time.perf_counter() - t1
+    return {"work": work, "reached": reached, "run_s": run_s, "reconstruct_s": reconstruct_s,
+            "dcm_s": run_s + reconstruct_s, "dcm_cpu_s": time.process_time() - c0}
+
+
+def _time_peers(live, settings, full_out, err, say):
+    """Uniform spp and the adaptive peer up to DCM's error ``err`` (NaN fields without ``settings.peers``)."""
+    out = {k: math.nan for k in PEER_FIELDS}
+    if not settings.peers:
+        return out
+    say(f"{live.desc.name}: uniform spp and {settings.peer} up to DCM's rel L1 {err:.4f}")
+    common = {"spp": settings.spp, "seed": settings.seed, "scale": live.scale, "say": say}
+    out.update(uniform_time_to_reach(live.mscene, live.sensor, live.integrator, full_out, err,
+                                     chunk_spp=settings.chunk_spp, **common))
+    out.update(adaptive_time_to_reach(live.mscene, live.sensor, live.integrator, full_out, err, spec=settings.peer,
+                                      unit_spp=settings.peer_unit_spp, lines=live.lines, **common))
+    return out
+
+
+def time_scene(scene, settings=None):
+    """Time a full render and DCM up to ``settings.stage`` on one scene, with the live oracle.
+
+    Parameters
+    ----------
+    scene : str, Path or SceneDesc
+        Built-in scene name, Mitsuba XML file or description.
+    settings : TimingSettings, optional
+        What to time and how; default ``TimingSettings()``.
 
     Returns
     -------
@@ -223,116 +351,70 @@ def time_scene(scene, *, quality="default", spp=None, seed=0, work_shape=None, s
         finished without recording ``stage`` (then the times are those of
         the whole run).
     """
-    import sys
-
     import mitsuba as mi
 
-    preset = resolve_quality(quality)
-    spp = int(preset["spp"] if spp is None else spp)
-    if spp < 4 or spp % 4:
-        # The reference sensor's ldsampler renders at least 4 spp per pass, in powers of four.
-        raise ConfigError(f"spp must be a positive multiple of 4 (the full render's ldsampler), got {spp}")
-    chunk_spp = int(chunk_spp)
-    if chunk_spp < 4:
-        raise ConfigError(f"chunk_spp must be at least 4, got {chunk_spp}")
-    spec = registry.parse_spec(sampler)
+    s = TimingSettings() if settings is None else settings
 
     def say(msg):
-        if progress:
+        if s.progress:
             print(f"timing: {msg}", file=sys.stderr, flush=True)
 
     load_before = _load()
-    mscene, sensor, integrator, table, desc = scene_parts(scene, quality=quality, work_shape=work_shape)
-    H, W = (int(v) for v in desc.work_shape)
-    t0 = time.perf_counter()
-    lines = line_buffer(desc, (H, W))
-    lines_s = time.perf_counter() - t0
-    oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, id_table=table, lines=lines, spp=spp,
-                               seed=seed, meta={"scene": desc.name, "work_shape": f"{H}x{W}"})
-    scale = int(preset["scale"])
-    scale = scale if H >= scale and W >= scale else 1
-
-    # Warm-up: compile (or load from ~/.drjit) both paths' kernels outside the clocks.
-    t0 = time.perf_counter()
-    mi.render(mscene, sensor=sensor, integrator=integrator, spp=4, seed=1)
-    trace_pixels(mscene, np.arange(8) % H, np.arange(8) % W, 1, sensor=sensor, integrator=integrator)
-    # The sampler's numba kernels too (compiled, or loaded from their cache), on a tiny converged image.
-    rng = np.random.default_rng(0)
-    tiny = Reference(np.repeat(rng.random((24, 36, 1), np.float32), 3, axis=2))
-    registry.make_sampler(spec).bind(PixelOracle(tiny), seed=0).run_to(24 * 36)
-    warmup_s = time.perf_counter() - t0
-
-    say(f"{desc.name}: full render {W}x{H} at {spp} spp")
-    c0 = time.process_time()
-    full, full_s = _full_render(mscene, sensor, integrator, spp, seed=seed, chunk_spp=chunk_spp)
-    full_cpu_s = time.process_time() - c0
-
-    say(f"{desc.name}: {spec.text} on the live oracle up to {stage}")
-    smp = registry.make_sampler(spec)
-    c0 = time.process_time()
-    t0 = time.perf_counter()
-    smp.bind(oracle, seed=seed)
-    reached = run_to_stage(smp, stage)
-    run_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    work = smp.reconstruct()
-    reconstruct_s = time.perf_counter() - t1
-    dcm_s = run_s + reconstruct_s
-    dcm_cpu_s = time.process_time() - c0
-    full_out = output_image(full, scale=scale)
-    err = rel_l1(full_out, output_image(work, scale=scale))
-    floor = _floor(scene, quality, work_shape, spp, full_out, scale)
-    ratio = dcm_s / full_s if full_s > 0 else math.nan
-    peer_result = {k: math.nan for k in PEER_FIELDS}
-    if peers:
-        say(f"{desc.name}: uniform spp and {peer} up to DCM's rel L1 {err:.4f}")
-        peer_result.update(uniform_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
-                                                 scale=scale, chunk_spp=chunk_spp, say=say))
-        peer_result.update(adaptive_time_to_reach(mscene, sensor, integrator, full_out, err, spp=spp, seed=seed,
-                                                  scale=scale, spec=peer, unit_spp=peer_unit_spp, lines=lines,
-                                                  say=say))
+    live = _live_scene(scene, s)
+    name, (H, W) = live.desc.name, live.shape
+    warmup_s = _warm_up(live, s.sampler)
+    say(f"{name}: full render {W}x{H} at {s.spp} spp")
+    full, full_s, full_cpu_s = _time_full(live, s)
+    say(f"{name}: {s.sampler} on the live oracle up to {s.stage}")
+    dcm = _time_sampler(live, s)
+    full_out = output_image(full, scale=live.scale)
+    err = rel_l1(full_out, output_image(dcm["work"], scale=live.scale))
+    floor = _floor(scene, s.quality, s.work_shape, s.spp, full_out, live.scale)
+    ratio = dcm["dcm_s"] / full_s if full_s > 0 else math.nan
+    peer_result = _time_peers(live, s, full_out, err, say)
+    oracle = live.oracle
     result = {
-        "scene": desc.name,
-        "quality": quality if work_shape is None else f"{quality} (custom)",
+        "scene": name,
+        "quality": s.quality if s.work_shape is None else f"{s.quality} (custom)",
         "work_height": H,
         "work_width": W,
-        "spp": spp,
+        "spp": s.spp,
         "full_s": full_s,
-        "dcm_s": dcm_s,
+        "dcm_s": dcm["dcm_s"],
         "full_cpu_s": full_cpu_s,
-        "dcm_cpu_s": dcm_cpu_s,
+        "dcm_cpu_s": dcm["dcm_cpu_s"],
         "ratio": ratio,
         "rel_l1": err,
         "render_noise_rel_l1": floor,
-        "meets_target": bool(reached and ratio <= TARGET_RATIO and err <= TARGET_REL_L1),
-        "stage": stage,
-        "reached": reached,
+        "meets_target": bool(dcm["reached"] and ratio <= TARGET_RATIO and err <= TARGET_REL_L1),
+        "stage": s.stage,
+        "reached": dcm["reached"],
         "evaluated_pct": 100.0 * oracle.n_evaluated / (H * W),
         "n_evaluated": int(oracle.n_evaluated),
         "n_samples": int(oracle.n_samples),
-        "full_samples": int(spp * H * W),
-        "sampler_s": run_s - oracle.time_s,
+        "full_samples": int(s.spp * H * W),
+        "sampler_s": dcm["run_s"] - oracle.time_s,
         "oracle_s": oracle.time_s,
-        "reconstruct_s": reconstruct_s,
-        "lines_s": lines_s,
+        "reconstruct_s": dcm["reconstruct_s"],
+        "lines_s": live.lines_s,
         "warmup_s": warmup_s,
         "oracle_samples_per_s": oracle.n_samples / oracle.time_s if oracle.time_s > 0 else math.nan,
-        "full_samples_per_s": spp * H * W / full_s if full_s > 0 else math.nan,
+        "full_samples_per_s": s.spp * H * W / full_s if full_s > 0 else math.nan,
         "load_before": load_before,
         "load_after": _load(),
         "variant": mi.variant(),
-        "integrator": str(desc.integrator if desc.xml_path is None else "xml"),
-        "seed": int(seed),
+        "integrator": str(live.desc.integrator if live.desc.xml_path is None else "xml"),
+        "seed": s.seed,
         **peer_result,
     }
-    say(f"{desc.name}: full {full_s:.2f} s, DCM {dcm_s:.2f} s at {result['evaluated_pct']:.1f}% "
+    say(f"{name}: full {full_s:.2f} s, DCM {dcm['dcm_s']:.2f} s at {result['evaluated_pct']:.1f}% "
         f"(ratio {ratio:.3f}), rel L1 {err:.4f}")
     return result
 
 
-def time_scenes(scenes, **kwargs):
-    """:func:`time_scene` for each scene, one after the other in this process."""
-    return [time_scene(s, **kwargs) for s in scenes]
+def time_scenes(scenes, settings=None):
+    """:func:`time_scene` for each scene, one after the other in this process, with the same settings."""
+    return [time_scene(s, settings) for s in scenes]
 
 
 def write_timing(results, out_dir, *, command=None):

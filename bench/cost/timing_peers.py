@@ -38,8 +38,7 @@ from oracle.rendering.live import LiveMitsubaOracle
 from oracle.stats import derive_seed
 
 from bench.measure.metrics import rel_l1
-from bench.run import registry
-from bench.run.registry import parse_spec
+from bench.run.registry import SamplerSpec, make_sampler, parse_spec
 from bench.run.sources import output_image
 
 __all__ = ["DEFAULT_PEER", "PEER_FIELDS", "uniform_time_to_reach", "adaptive_time_to_reach"]
@@ -58,10 +57,13 @@ PEER_FIELDS = (
 
 
 def check_peer(spec=None):
-    """The adaptive peer's spec (default :data:`DEFAULT_PEER`); anything but an ``adaptive-spp`` spec is refused."""
-    peer = spec or DEFAULT_PEER
-    if parse_spec(peer).sampler != "adaptive-spp":
-        raise ConfigError(f"--peer: expected an adaptive-spp spec, got {peer!r}")
+    """The adaptive peer's :class:`~bench.run.registry.SamplerSpec` (default :data:`DEFAULT_PEER`).
+
+    Text (``--peer``) is parsed here; anything but an ``adaptive-spp`` spec is refused.
+    """
+    peer = parse_spec(spec or DEFAULT_PEER)
+    if peer.sampler != "adaptive-spp":
+        raise ConfigError(f"--peer: expected an adaptive-spp spec, got {str(peer)!r}")
     return peer
 
 
@@ -126,14 +128,15 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
             "uniform_rel_l1": err}
 
 
-def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, spec=DEFAULT_PEER,
+def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, spec=None,
                            unit_spp=DEFAULT_UNIT_SPP, lines=None, tries=3, say=None):
     """Wall time of ``adaptive-spp`` on the live oracle until its output image is within ``target`` of ``full_out``.
 
     Parameters
     ----------
-    spec : str
-        An ``adaptive-spp`` spec; ``max_passes`` defaults to ``spp // unit_spp``.
+    spec : SamplerSpec, optional
+        An ``adaptive-spp`` spec, as :func:`check_peer` returns it (default :data:`DEFAULT_PEER`);
+        ``max_passes`` defaults to ``spp // unit_spp``.
     unit_spp : int
         Samples of one pass of the live oracle (at most ``spp // 8``, at least 1).
     tries : int
@@ -153,10 +156,8 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
     unit_spp = max(1, min(int(unit_spp), spp // 8))
     if spp % unit_spp:
         raise ValueError(f"unit_spp must divide spp={spp}, got {unit_spp}")
-    parsed = registry.parse_spec(spec)
-    if parsed.sampler != "adaptive-spp":
-        raise ValueError(f"the adaptive peer must be an adaptive-spp spec, got {spec!r}")
-    params = dict(parsed.params)
+    spec = check_peer(spec)
+    params = dict(spec.params)
     params.setdefault("max_passes", spp // unit_spp)
     if params["max_passes"] * unit_spp > spp:
         raise ValueError(f"{spec}: max_passes x {unit_spp} spp is beyond the full render's {spp} spp")
@@ -164,8 +165,8 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
     before_s = 0.0
     for k in range(max(1, int(tries))):
         params["threshold"] = threshold
-        result = _adaptive_run(registry.SamplerSpec("adaptive-spp", tuple(params.items())).text, mscene, sensor, integrator,
-                               full_out, target, unit_spp=unit_spp, seed=seed, scale=scale, lines=lines, say=say)
+        result = _adaptive_run(SamplerSpec("adaptive-spp", params), mscene, sensor, integrator, full_out, target,
+                               unit_spp=unit_spp, seed=seed, scale=scale, lines=lines, say=say)
         result.update(adaptive_threshold=threshold, adaptive_tries=k + 1, adaptive_tries_s=before_s)
         if result["adaptive_reached"] or result["adaptive_mean_spp"] >= params["max_passes"] * unit_spp:
             break  # reached, or every pixel at its most passes: a lower threshold cannot help
@@ -174,10 +175,10 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
     return result
 
 
-def _adaptive_run(text, mscene, sensor, integrator, full_out, target, *, unit_spp, seed, scale, lines, say):
+def _adaptive_run(spec, mscene, sensor, integrator, full_out, target, *, unit_spp, seed, scale, lines, say):
     oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, spp=unit_spp, seed=seed + 7919,
                                lines=lines, ids=False)
-    smp = registry.make_sampler(text)
+    smp = make_sampler(spec)
     H, W = oracle.shape
     clock = cpu = 0.0
     c0 = time.process_time()
@@ -196,8 +197,8 @@ def _adaptive_run(text, mscene, sensor, integrator, full_out, target, *, unit_sp
         c0 = time.process_time()
         t0 = time.perf_counter()
     if say is not None:
-        say(f"{text}: {clock:.2f} s, {oracle.n_samples / (H * W):.1f} spp on average, rel L1 {err:.4f} "
+        say(f"{spec}: {clock:.2f} s, {oracle.n_samples / (H * W):.1f} spp on average, rel L1 {err:.4f} "
             f"(target {target:.4f})")
-    return {"adaptive_spec": text, "adaptive_unit_spp": unit_spp, "adaptive_s": clock, "adaptive_cpu_s": cpu,
+    return {"adaptive_spec": str(spec), "adaptive_unit_spp": unit_spp, "adaptive_s": clock, "adaptive_cpu_s": cpu,
             "adaptive_reached": bool(err <= target), "adaptive_rel_l1": err, "adaptive_samples": int(oracle.n_samples),
             "adaptive_mean_spp": oracle.n_samples / (H * W), "adaptive_oracle_s": oracle.time_s}
