@@ -27,7 +27,7 @@ from pathlib import Path
 from bench.store.results import ok_rows, read_results
 from bench.store.rundir import read_floors
 
-SPLIT = Path(__file__).resolve().parents[1] / "configs" / "split.toml"
+SPLIT = Path(__file__).resolve().parents[1] / "bench" / "configs" / "split.toml"
 OTHERS = ("painter", "adaptive", "stratified", "random")
 METRICS = ("rel_l1", "flip")
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from oracle.rendering.render import render_reference
 
-DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mitsuba-data"
+DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mitsuba-data"
 
 
 def _cpu_s():
