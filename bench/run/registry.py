@@ -124,13 +124,19 @@ def _pairs(what, params):
     return pairs
 
 
+#: The stages a ``+NAME`` after the sampler may name, in text order: entry-point group and the
+#: SamplerSpec fields of its name and params (a denoiser stage would follow the reconstructor).
+_FOLLOWING = ((RECONSTRUCTOR_GROUP, "reconstructor", "recon_params"),)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class SamplerSpec:
     """A validated sampler spec: ``sampler[params]``, optionally ``+reconstructor[params]``.
 
     Text becomes a spec once, at a boundary (the command line, a TOML
-    config, a ``results.csv`` read back), through :func:`parse_spec`; the
-    runner, the cluster, ``check`` and ``timing`` pass the object on.
+    matrix or thresholds file), through :func:`parse_spec`; the runner, the
+    cluster, ``check`` and ``timing`` pass the object on, and its text is
+    written back only into rows, manifests and messages.
     Building one checks the names against the registry and the parameters
     against the plugin's declared ``params``, so a spec that exists is valid.
     It is hashable and picklable (it crosses to process pools and Dask
@@ -150,9 +156,9 @@ class SamplerSpec:
     Notes
     -----
     The stages of a spec are :meth:`parts`, in the order the text writes
-    them. A later stage (a ``+denoiser``) would be one more optional
-    name/params pair here, one more entry of :meth:`parts` and one more
-    group that :func:`parse_spec` looks a ``+NAME`` up in.
+    them. A later stage (a ``+denoiser``) is one more optional name/params
+    pair of fields here and one more row of ``_FOLLOWING``, which
+    :meth:`parts`, the validation and :func:`parse_spec` all follow.
     """
 
     sampler: str
@@ -164,17 +170,20 @@ class SamplerSpec:
         if not isinstance(self.sampler, str) or not self.sampler:
             raise SamplerError(f"sampler spec: expected a sampler name, got {self.sampler!r}")
         object.__setattr__(self, "params", _pairs(self.sampler, self.params))
-        object.__setattr__(self, "recon_params", _pairs(self.reconstructor or self.sampler, self.recon_params))
-        if self.reconstructor is None and self.recon_params:
-            raise SamplerError(f"{self.sampler}: reconstructor parameters given without a reconstructor")
+        for _, name_field, params_field in _FOLLOWING:
+            name = getattr(self, name_field)
+            object.__setattr__(self, params_field, _pairs(name or self.sampler, getattr(self, params_field)))
+            if name is None and getattr(self, params_field):
+                raise SamplerError(f"{self.sampler}: {params_field} given without a {name_field}")
         for group, name, params in self.parts():
             _check_params(_registered(group, name), name, dict(params))
 
     def parts(self):
         """``(entry-point group, name, params)`` of each stage, in the order the text writes them."""
         out = [(SAMPLER_GROUP, self.sampler, self.params)]
-        if self.reconstructor is not None:
-            out.append((RECONSTRUCTOR_GROUP, self.reconstructor, self.recon_params))
+        for group, name_field, params_field in _FOLLOWING:
+            if getattr(self, name_field) is not None:
+                out.append((group, getattr(self, name_field), getattr(self, params_field)))
         return tuple(out)
 
     @functools.cached_property
@@ -192,11 +201,6 @@ class SamplerSpec:
 
     def __hash__(self):
         return hash(self.text)
-
-
-#: What a ``+NAME`` after the sampler may name, in order, and the fields it fills
-#: (a denoiser group would follow the reconstructors).
-_FOLLOWING = ((RECONSTRUCTOR_GROUP, "reconstructor", "recon_params"),)
 
 
 def parse_spec(spec):
