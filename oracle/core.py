@@ -335,6 +335,31 @@ class PixelOracle:
         """
         return self._noise(*self._evaluated(rows, cols, "noise"))
 
+    @property
+    def has_aux(self):
+        """Whether :meth:`aux` answers: only oracles over a renderer's passes (noisy stack, live) can."""
+        return False
+
+    def aux(self, rows, cols):
+        """First-hit albedo and shading normal of evaluated pixels, from the samples they paid for; free.
+
+        A converged reference (an HDR photograph, a user's EXR) has no
+        renderer's passes, so it has none: see
+        :meth:`oracle.noisy.NoisyStackOracle.aux` and
+        :meth:`oracle.rendering.live.LiveMitsubaOracle.aux`.
+
+        Returns
+        -------
+        albedo, normal : (n, 3) float32 ndarray
+
+        Raises
+        ------
+        OracleError
+            Always, here.
+        """
+        raise OracleError(f"{type(self).__name__} has no albedo or normal: they come from a renderer's passes "
+                          "(a noisy stack or the live oracle), not from a converged image")
+
     def _noise(self, rows, cols):
         h = self._ref.halves
         if h is None:

@@ -26,9 +26,16 @@ __all__ = [
     "write_stack",
     "read_stack",
     "ci_passes",
+    "STACK_VERSION",
 ]
 
-_FORMAT = "dcm-bench noisy stack 1"
+# Version 2: passes carry first-hit albedo and shading normal. Part of the stack cache key
+# (bench.cost.equal_cost.stack_key), so a cached version-1 stack is rendered again, not read as one
+# without them; read_stack still reads version-1 files (colour only).
+STACK_VERSION = 2
+_FORMAT = f"dcm-bench noisy stack {STACK_VERSION}"
+_AUX = ("albedo", "normal")
+_AUX_CHANNELS = {"albedo": "RGB", "normal": "XYZ"}
 
 
 def _average(passes, c):
@@ -57,6 +64,11 @@ class NoisyStack:
         Visible-line buffer.
     meta : dict
         Scene, seeds, reference spp, renderer, timings, ...
+    albedo, normal : (K, H, W, 3) float32 ndarray, optional
+        First-hit albedo (diffuse reflectance) and world-space shading
+        normal of each pass, the mean over the same samples as its colour
+        (0 where the samples miss). Both or neither; a scene whose
+        integrator gives no AOVs has neither.
     """
 
     passes: np.ndarray
@@ -65,6 +77,8 @@ class NoisyStack:
     ids: np.ndarray | None = None
     lines: np.ndarray | None = None
     meta: dict = dataclasses.field(default_factory=dict)
+    albedo: np.ndarray | None = None
+    normal: np.ndarray | None = None
 
     def __post_init__(self):
         passes = np.asarray(self.passes)
@@ -96,7 +110,26 @@ class NoisyStack:
             if lines.shape != hw:
                 raise InvalidReference(f"lines must have shape {hw}, got {lines.shape}")
             self.lines = np.ascontiguousarray(lines.astype(np.float32) > 0.5)
+        if (self.albedo is None) != (self.normal is None):
+            raise InvalidReference("albedo and normal go together: give both or neither")
+        for name in _AUX:
+            arr = getattr(self, name)
+            if arr is None:
+                continue
+            arr = np.asarray(arr)
+            if arr.shape != self.passes.shape:
+                raise InvalidReference(f"{name} must have the passes' shape {self.passes.shape}, got {arr.shape}")
+            arr = np.ascontiguousarray(arr, dtype=np.float32)
+            bad = int(np.count_nonzero(~np.isfinite(arr)))
+            if bad:
+                raise InvalidReference(f"{name} has {bad} non-finite values")
+            setattr(self, name, arr)
         self.meta = dict(self.meta)
+
+    @property
+    def has_aux(self):
+        """Whether the passes carry albedo and normal."""
+        return self.albedo is not None
 
     @property
     def n_passes(self):
@@ -122,6 +155,24 @@ class NoisyStack:
         c = _check_confidence(c, self.n_passes)
         return _average(self.passes, c)
 
+    def aux_of(self, c):
+        """Albedo and normal of the first ``c`` passes, the ones :meth:`mean_of` averages.
+
+        Returns
+        -------
+        albedo, normal : (H, W, 3) float32 ndarray
+            Means over passes ``0..c-1``.
+
+        Raises
+        ------
+        InvalidReference
+            The stack has no albedo and normal.
+        """
+        c = _check_confidence(c, self.n_passes)
+        if not self.has_aux:
+            raise InvalidReference(_no_aux_message(self.meta))
+        return _average(self.albedo, c), _average(self.normal, c)
+
     def as_reference(self):
         """The converged render as a :class:`~oracle.core.Reference` (for scoring)."""
         meta = dict(self.meta)
@@ -129,6 +180,12 @@ class NoisyStack:
         meta["stack_passes"] = self.n_passes
         meta["stack_spp"] = self.spp_per_pass
         return Reference(self.reference, ids=self.ids, lines=self.lines, meta=meta)
+
+
+def _no_aux_message(meta):
+    why = (meta or {}).get("aux", "")
+    why = f" ({why})" if why and why != "albedo,normal" else ""
+    return f"this noisy stack has no albedo and normal{why}; denoisers get its colour only"
 
 
 def _check_confidence(c, K):
@@ -147,13 +204,19 @@ def _pass_name(k, K):
     return f"pass{k:0{max(2, len(str(K - 1)))}d}"
 
 
+def _aux_layer(aux, k, K):
+    return f"{aux}{k:0{max(2, len(str(K - 1)))}d}"
+
+
 def write_stack(path, stack):
     """Write ``stack`` to one multi-layer EXR file, atomically.
 
     Layers: ``ref.R, ref.G, ref.B`` (converged reference), ``passNN.R,
-    passNN.G, passNN.B`` for each pass (float32, exact), ``id`` (uint32) and
-    ``line`` (float32 0/1) when known. Header attributes: ``dcm.stack_passes``
-    (K), ``dcm.stack_spp`` (n), ``dcm.format`` and ``dcm.meta`` (JSON).
+    passNN.G, passNN.B`` for each pass (float32, exact), with
+    ``albedoNN.R/G/B`` and ``normalNN.X/Y/Z`` when the stack has them, ``id``
+    (uint32) and ``line`` (float32 0/1) when known. Header attributes:
+    ``dcm.stack_passes`` (K), ``dcm.stack_spp`` (n), ``dcm.stack_aux``
+    (``"albedo,normal"`` or empty), ``dcm.format`` and ``dcm.meta`` (JSON).
 
     Parameters
     ----------
@@ -173,6 +236,11 @@ def write_stack(path, stack):
         name = _pass_name(k, K)
         for j, ch in enumerate("RGB"):
             channels[f"{name}.{ch}"] = np.ascontiguousarray(stack.passes[k, ..., j])
+        if stack.has_aux:
+            for aux in _AUX:
+                layer = _aux_layer(aux, k, K)
+                for j, ch in enumerate(_AUX_CHANNELS[aux]):
+                    channels[f"{layer}.{ch}"] = np.ascontiguousarray(getattr(stack, aux)[k, ..., j])
     if stack.ids is not None:
         channels["id"] = np.ascontiguousarray(stack.ids, dtype=np.uint32)
     if stack.lines is not None:
@@ -183,6 +251,7 @@ def write_stack(path, stack):
         "dcm.format": _FORMAT,
         "dcm.stack_passes": K,
         "dcm.stack_spp": stack.spp_per_pass,
+        "dcm.stack_aux": ",".join(_AUX) if stack.has_aux else "",
         "dcm.meta": json.dumps(stack.meta, default=str, sort_keys=True),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -291,8 +360,35 @@ def read_stack(path):
     lines = channels.get("line")
     if lines is not None and lines.shape != hw:
         raise InvalidReference(f"{path}: line channel is {lines.shape}, the reference is {hw}")
+    aux = _read_aux(path, channels, header, K, hw)
     meta["stack_file"] = str(path)
-    return NoisyStack(passes, spp, reference, ids=ids, lines=lines, meta=meta)
+    return NoisyStack(passes, spp, reference, ids=ids, lines=lines, meta=meta, **aux)
+
+
+def _read_aux(path, channels, header, K, hw):
+    """The albedo and normal layers ``dcm.stack_aux`` declares (none in a version-1 file), checked."""
+    declared = str(header.get("dcm.stack_aux", "") or "")
+    if not declared:
+        return {}
+    if declared != ",".join(_AUX):
+        raise InvalidReference(f"{path}: dcm.stack_aux is {declared!r}, expected {','.join(_AUX)!r} or empty")
+    out = {}
+    for aux in _AUX:
+        arr = np.empty((K,) + hw + (3,), np.float32)
+        for k in range(K):
+            layer = _aux_layer(aux, k, K)
+            for j, ch in enumerate(_AUX_CHANNELS[aux]):
+                name = f"{layer}.{ch}"
+                if name not in channels:
+                    raise InvalidReference(f"{path}: the header declares {declared} but channel {name} is missing")
+                if channels[name].shape != hw:
+                    raise InvalidReference(f"{path}: {name} is {channels[name].shape}, the reference is {hw}")
+                arr[k, ..., j] = channels[name]
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        if bad:
+            raise InvalidReference(f"{path}: {aux} layers have {bad} non-finite values")
+        out[aux] = arr
+    return out
 
 
 # -- the confidence-interval stopping rule ------------------------------------------------
@@ -371,6 +467,14 @@ class NoisyStackOracle(PixelOracle):
     runs and ``ids``/``lines`` come from the stack; its radiance is never
     returned (scoring uses ``stack.reference``). The passes are reachable only
     through :meth:`evaluate` and :meth:`evaluate_adaptive`.
+
+    Albedo and normal. A renderer writes them from the samples of a pass,
+    beside its colour, so they cost nothing beyond the passes paid for.
+    :meth:`aux` therefore returns, free of charge, the mean albedo and normal
+    of exactly the passes each pixel has paid for (passes ``0..paid-1``, the
+    ones its colour averages), and only for evaluated pixels: a denoiser run
+    at a cost sees the auxiliary images of that cost, never those of passes
+    not paid for, and never the reference.
     """
 
     def __init__(self, stack, *, confidence=1, budget=None, sample_budget=None):
@@ -378,6 +482,8 @@ class NoisyStackOracle(PixelOracle):
             raise TypeError(f"stack must be a NoisyStack, got {type(stack).__name__}")
         super().__init__(stack.as_reference(), budget=budget)
         self._passes = stack.passes
+        self._albedo, self._normal = stack.albedo, stack.normal
+        self._aux_note = _no_aux_message(stack.meta)
         self._n = stack.spp_per_pass
         self._K = stack.n_passes
         self.confidence = _check_confidence(confidence, self._K)
@@ -408,6 +514,42 @@ class NoisyStackOracle(PixelOracle):
         """
         rows, cols = self._validate(rows, cols)
         return self._paid[rows, cols].astype(np.int64) * self._n
+
+    @property
+    def has_aux(self):
+        """Whether the stack carries albedo and normal (:meth:`aux` answers)."""
+        return self._albedo is not None
+
+    def aux(self, rows, cols):
+        """Albedo and normal of the passes each evaluated pixel paid for; free, and allowed during ``reconstruct()``.
+
+        Parameters
+        ----------
+        rows, cols : (n,) int ndarray
+            Pixels that must all have been evaluated.
+
+        Returns
+        -------
+        albedo, normal : (n, 3) float32 ndarray
+            Means over passes ``0..paid-1`` of each pixel (the passes its
+            latest colour averages at its highest confidence).
+
+        Raises
+        ------
+        OracleError
+            A pixel never evaluated, or a stack without albedo and normal.
+        """
+        rows, cols = self._evaluated(rows, cols, "aux")
+        if not self.has_aux:
+            raise OracleError(self._aux_note)
+        c = self._paid[rows, cols]
+        albedo = np.empty((rows.size, 3), np.float32)
+        normal = np.empty((rows.size, 3), np.float32)
+        for cv in np.unique(c):
+            sel = c == cv
+            albedo[sel] = _average(self._albedo[:, rows[sel], cols[sel]], int(cv))
+            normal[sel] = _average(self._normal[:, rows[sel], cols[sel]], int(cv))
+        return albedo, normal
 
     def _confidences(self, confidence, n):
         if confidence is None:

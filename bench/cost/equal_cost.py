@@ -58,7 +58,7 @@ from oracle.io.files import (
 )
 from oracle.io.cache import cache_dir as default_cache_dir
 from oracle.io.cache import cache_paths
-from oracle.noisy import NoisyStack, NoisyStackOracle, read_stack, write_stack
+from oracle.noisy import STACK_VERSION, NoisyStack, NoisyStackOracle, read_stack, write_stack
 from oracle.rendering.render import get_reference, reference_key
 from oracle.rendering.scenes import resolve_quality
 from oracle.rendering.stack import render_stack
@@ -117,9 +117,14 @@ def allpixel_levels(passes):
 
 # -- the stack cache ---------------------------------------------------------------------------------------------
 def stack_key(scene, *, quality="default", passes=8, spp_per_pass=4, reference_spp=None, seed=0):
-    """Cache key of a built-in scene's noisy stack: the reference's key plus the passes' settings."""
+    """Cache key of a built-in scene's noisy stack: the reference's key plus the passes' settings.
+
+    ``stack_version`` (:data:`oracle.noisy.STACK_VERSION`) changes whenever
+    what a stack holds changes (version 2: albedo and normal per pass), so a
+    stack cached by an older version is rendered again instead of served.
+    """
     key = reference_key(scene, quality=quality, spp=reference_spp, seed=seed)
-    key.update(kind="noisy stack", passes=int(passes), spp_per_pass=int(spp_per_pass))
+    key.update(kind="noisy stack", passes=int(passes), spp_per_pass=int(spp_per_pass), stack_version=STACK_VERSION)
     return key
 
 

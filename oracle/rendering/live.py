@@ -3,6 +3,10 @@
 Cost is wall-clock time (``time_s``, the oracle's own) and samples. Work is
 committed batch by batch, so an interrupted request keeps what it finished,
 and the state can be saved and loaded to resume a run.
+
+Beside the colour, each sample records the first-hit albedo and shading
+normal as Mitsuba's ``aov`` integrator gives them (:func:`aux_integrator`),
+so a denoiser can be given what the renderer has at the samples paid for.
 """
 
 from __future__ import annotations
@@ -23,15 +27,56 @@ from .render import line_buffer
 from .scenes import resolve_quality
 from .variant import renderer_version
 
-__all__ = ["LiveMitsubaOracle", "primary_ids", "trace_pixels", "scene_parts"]
+__all__ = ["LiveMitsubaOracle", "primary_ids", "trace_pixels", "scene_parts", "aux_integrator", "AOVS"]
 
-_STATE_FORMAT = 1
+# 2: the state holds the albedo and normal sums.
+_STATE_FORMAT = 2
+
+# Mitsuba 3's ``aov`` integrator: first-hit albedo (the BSDF's diffuse reflectance) and shading normal.
+AOVS = "albedo:albedo,nn:sh_normal"
+
+
+def aux_integrator(integrator):
+    """Mitsuba's ``aov`` integrator giving albedo and shading normal for ``integrator``'s samples, or why not.
+
+    The returned integrator traces primary rays only (no nested integrator).
+    Rendered with the colour pass's sensor, seed and spp it sees the same
+    samples (the render loop draws film position, time and aperture before
+    the integrator runs, and AOVs draw nothing), so its albedo and normal are
+    bit-identical to those of ``aov`` wrapping ``integrator``. The passes do
+    not wrap because Mitsuba 3.9's ``aov.render`` traces the nested
+    integrator twice (once for its colour, once inside its own ``sample``),
+    doubling the cost of a pass.
+
+    Parameters
+    ----------
+    integrator : mitsuba.Integrator
+
+    Returns
+    -------
+    aov : mitsuba.Integrator or None
+        None when ``aov`` cannot wrap ``integrator`` (it is not a sampling
+        integrator, e.g. ``ptracer``): such a scene has no AOVs.
+    reason : str
+        Empty, or why there are none (for the one-line note).
+    """
+    import mitsuba as mi
+
+    try:
+        # Building the wrapper is Mitsuba's own test of whether the integrator can give AOVs.
+        mi.load_dict({"type": "aov", "aovs": AOVS, "integrator": integrator})
+    except (RuntimeError, TypeError, ValueError) as exc:
+        name = integrator.class_name() if hasattr(integrator, "class_name") else type(integrator).__name__
+        text = str(exc).strip()
+        first = text.splitlines()[-1].strip() if text else type(exc).__name__
+        return None, f"Mitsuba's aov integrator cannot wrap its {name} integrator ({first})"
+    return mi.load_dict({"type": "aov", "aovs": AOVS}), ""
 
 
 class _Tracer:
     """Ray generation, integration and primary-hit ids for one loaded scene."""
 
-    def __init__(self, scene, *, sensor=None, integrator=None, id_table=None):
+    def __init__(self, scene, *, sensor=None, integrator=None, id_table=None, aux=False):
         import drjit as dr
         import mitsuba as mi
 
@@ -54,6 +99,7 @@ class _Tracer:
         W, H = (int(v) for v in self.sensor.film().crop_size())
         self.shape = (H, W)
         self.integrator = scene.integrator() if integrator is None else integrator
+        self.aov, self.aux_reason = aux_integrator(self.integrator) if aux else (None, "not asked for")
         self.shapes = list(scene.shapes())
         if id_table is None:
             self.object_of = np.arange(len(self.shapes) + 1, dtype=np.uint32)
@@ -66,6 +112,7 @@ class _Tracer:
         self.sampler = mi.load_dict({"type": "independent"})
         freeze = getattr(dr, "freeze", None)
         self._frozen = freeze(self._samples) if freeze is not None and not self.scalar else None
+        self._frozen_aux = freeze(self._samples_aux) if freeze is not None and not self.scalar else None
         if not self.scalar and self.shapes:
             # Shape pointers are registry indices in the JIT variants; map them to index + 1.
             reg = np.asarray(dr.reinterpret_array(mi.UInt32, scene.shapes_dr()), dtype=np.int64)
@@ -91,12 +138,15 @@ class _Tracer:
             Sum of squared sample luminances (for confidence intervals).
         n_invalid : int
             Non-finite samples, counted as zero radiance.
+        aux_sums : (m, 6) float64 ndarray or None
+            Sums of the samples' albedo (columns 0-2) and shading normal
+            (3-5); None without an AOV integrator.
         """
         counts = np.asarray(counts, np.int64)
         if self.scalar:
-            vals = self._trace_scalar(rows, cols, counts, seed)
+            vals, aux = self._trace_scalar(rows, cols, counts, seed)
         else:
-            vals = self._trace_jit(rows, cols, counts, seed)
+            vals, aux = self._trace_jit(rows, cols, counts, seed)
         bad = ~np.isfinite(vals).all(axis=1)
         n_invalid = int(bad.sum())
         if n_invalid:
@@ -105,7 +155,11 @@ class _Tracer:
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         sums = np.add.reduceat(vals, starts, axis=0)
         sumsq = np.add.reduceat((vals @ LUMA_709_F64) ** 2, starts)
-        return sums, sumsq, n_invalid
+        aux_sums = None
+        if aux is not None:
+            aux = np.where(np.isfinite(aux), aux, 0.0).astype(np.float64)
+            aux_sums = np.add.reduceat(aux, starts, axis=0)
+        return sums, sumsq, n_invalid, aux_sums
 
     def _samples(self, scene, sensor, integrator, sampler, r, c, scale, seed):
         """Radiance of one jittered path sample per entry of the pixel rows ``r`` and columns ``c``."""
@@ -122,6 +176,21 @@ class _Tracer:
         spec, _valid, _aovs = integrator.sample(scene, sampler, ray, None, True)
         return spec * weight
 
+    def _samples_aux(self, scene, sensor, integrator, aov, sampler, r, c, scale, seed):
+        """:meth:`_samples` plus the albedo and normal of the same rays (the AOVs draw no random numbers)."""
+        mi, dr = self.mi, self.dr
+        H, W = self.shape
+        sampler.seed(seed, dr.width(r))
+        jitter = sampler.next_2d()
+        pos = mi.Point2f((c + jitter.x) / W, (r + jitter.y) / H)
+        t = self._time(sensor, sampler)
+        aperture = sampler.next_2d() if sensor.needs_aperture_sample() else mi.Point2f(0.5)
+        ray, weight = sensor.sample_ray_differential(t, 0.5, pos, aperture)
+        ray.scale_differential(scale)
+        spec, _valid, _aovs = integrator.sample(scene, sampler, ray, None, True)
+        _, _, aovs = aov.sample(scene, sampler, ray, None, True)
+        return spec * weight, aovs
+
     def _trace_jit(self, rows, cols, counts, seed):
         mi, dr = self.mi, self.dr
         N = int(counts.sum())
@@ -129,6 +198,8 @@ class _Tracer:
                 mi.Float(np.repeat(rows, counts).astype(np.float32)),
                 mi.Float(np.repeat(cols, counts).astype(np.float32)),
                 mi.Float(np.repeat(1.0 / np.sqrt(counts), counts).astype(np.float32)), mi.UInt32(seed))
+        if self.aov is not None:
+            return self._trace_jit_aux(args, N)
         rgb = None
         if self._frozen is not None:
             # Tracing the path integrator into a kernel costs 0.1-0.5 s a call, more than the
@@ -141,7 +212,23 @@ class _Tracer:
         if rgb is None:
             rgb = self._samples(*args)
         dr.eval(rgb)
-        return np.array(rgb, dtype=np.float32).reshape(3, N).T.copy()
+        return np.array(rgb, dtype=np.float32).reshape(3, N).T.copy(), None
+
+    def _trace_jit_aux(self, args, N):
+        dr = self.dr
+        args = args[:3] + (self.aov,) + args[3:]
+        out = None
+        if self._frozen_aux is not None:
+            try:
+                out = self._frozen_aux(*args)
+            except Exception:  # noqa: BLE001 - as in _trace_jit
+                self._frozen_aux = None
+        if out is None:
+            out = self._samples_aux(*args)
+        rgb, aovs = out
+        dr.eval(rgb, aovs)
+        aux = np.stack([np.array(a, dtype=np.float32).ravel() for a in aovs[-6:]], axis=1)
+        return np.array(rgb, dtype=np.float32).reshape(3, N).T.copy(), aux
 
     def _trace_scalar(self, rows, cols, counts, seed):
         mi = self.mi
@@ -149,6 +236,7 @@ class _Tracer:
         sampler = self.sampler
         sampler.seed(seed, 1)
         out = np.empty((int(counts.sum()), 3), np.float32)
+        aux = None if self.aov is None else np.empty((int(counts.sum()), 6), np.float32)
         j = 0
         for r, c, n in zip(rows, cols, counts):
             scale = 1.0 / np.sqrt(n)
@@ -162,8 +250,10 @@ class _Tracer:
                 spec, _valid, _aovs = self.integrator.sample(self.scene, sampler, ray, None, True)
                 v = spec * weight
                 out[j] = (v[0], v[1], v[2])
+                if aux is not None:
+                    aux[j] = [float(a) for a in self.aov.sample(self.scene, sampler, ray, None, True)[2][-6:]]
                 j += 1
-        return out
+        return out, aux
 
     def ids(self, rows, cols):
         """Primary-hit shape id (``scene.shapes()`` index + 1, 0 = miss) of each pixel centre ray."""
@@ -246,7 +336,7 @@ def trace_pixels(scene, rows, cols, spp, *, seed=0, sensor=None, integrator=None
     counts = np.full(rows.size, int(spp), np.int64)
     if rows.size == 0:
         return np.zeros((0, 3), np.float32)
-    sums, _, _ = _Tracer(scene, sensor=sensor, integrator=integrator).trace(rows, cols, counts, int(seed) & 0xFFFFFFFF)
+    sums = _Tracer(scene, sensor=sensor, integrator=integrator).trace(rows, cols, counts, int(seed) & 0xFFFFFFFF)[0]
     return (sums / int(spp)).astype(np.float32)
 
 
@@ -345,6 +435,13 @@ class LiveMitsubaOracle(PixelOracle):
         committed too, when ``on_batch`` raised).
     meta : dict, optional
         Extra metadata (scene name, ...) stored with the oracle's reference record.
+    aux : bool
+        Record each sample's first-hit albedo and shading normal (default
+        True; :meth:`aux` returns their means). Their primary rays are traced
+        in the same kernel as the colour, inside ``time_s``; the colour is
+        the same to the bit with or without them. An integrator that
+        Mitsuba's ``aov`` cannot wrap gives none (``has_aux`` False,
+        ``aux_reason`` says why).
 
     Notes
     -----
@@ -368,8 +465,9 @@ class LiveMitsubaOracle(PixelOracle):
     """
 
     def __init__(self, scene, *, sensor=None, integrator=None, id_table=None, spp=16, seed=0, lines=None,
-                 ids=True, budget=None, sample_budget=None, batch_samples=1 << 22, on_batch=None, meta=None):
-        self._tracer = _Tracer(scene, sensor=sensor, integrator=integrator, id_table=id_table)
+                 ids=True, budget=None, sample_budget=None, batch_samples=1 << 22, on_batch=None, meta=None,
+                 aux=True):
+        self._tracer = _Tracer(scene, sensor=sensor, integrator=integrator, id_table=id_table, aux=bool(aux))
         H, W = self._tracer.shape
         self.spp = int(spp)
         if self.spp < 1:
@@ -394,6 +492,8 @@ class LiveMitsubaOracle(PixelOracle):
         self._sum = np.zeros((H, W, 3), np.float64)
         self._sumsq = np.zeros((H, W), np.float64)
         self._count = np.zeros((H, W), np.int64)
+        # Sums of the samples' albedo (0-2) and shading normal (3-5); empty without AOVs.
+        self._aux_sum = np.zeros((H, W, 6) if self._tracer.aov is not None else (0, 0, 6), np.float64)
         self._ids = np.zeros((H, W), np.uint32)
         self.n_batches = 0
         self.n_invalid_samples = 0
@@ -439,6 +539,43 @@ class LiveMitsubaOracle(PixelOracle):
     @property
     def variant(self):
         return self._tracer.variant
+
+    @property
+    def has_aux(self):
+        """Whether :meth:`aux` answers (albedo and normal are recorded)."""
+        return self._tracer.aov is not None
+
+    @property
+    def aux_reason(self):
+        """Why there are no albedo and normal (empty when there are)."""
+        return self._tracer.aux_reason
+
+    def aux(self, rows, cols):
+        """Mean albedo and shading normal of the samples each evaluated pixel has; free, like :meth:`recall`.
+
+        They come from the very samples the pixel's colour averages (the
+        renderer writes them beside it), so they cost nothing more than
+        those samples and never show anything not paid for.
+
+        Parameters
+        ----------
+        rows, cols : (n,) int ndarray
+            Pixels that must all have been evaluated.
+
+        Returns
+        -------
+        albedo, normal : (n, 3) float32 ndarray
+
+        Raises
+        ------
+        OracleError
+            A pixel never evaluated, or an oracle without AOVs.
+        """
+        rows, cols = self._evaluated(rows, cols, "aux")
+        if not self.has_aux:
+            raise OracleError(f"this live oracle records no albedo or normal: {self.aux_reason}")
+        mean = self._aux_sum[rows, cols] / np.maximum(self._count[rows, cols], 1)[:, None]
+        return mean[:, :3].astype(np.float32), mean[:, 3:].astype(np.float32)
 
     @property
     def n_samples(self):
@@ -613,18 +750,20 @@ class LiveMitsubaOracle(PixelOracle):
         t0 = time.perf_counter()
         r, q = np.divmod(flat, self.shape[1])
         seed = derive_seed(self.seed, self.n_batches)
-        sums, sumsq, n_bad = self._tracer.trace(r, q, counts, seed)
+        sums, sumsq, n_bad, aux_sums = self._tracer.trace(r, q, counts, seed)
         fresh = ~self._mask[r, q]
         ids = self._tracer.ids(r[fresh], q[fresh]) if self._want_ids else None
         # Commit the whole batch at once: an interruption before this point leaves no trace of it.
         with _sigint_deferred():
-            self._commit(r, q, fresh, sums, sumsq, counts, ids, n_bad)
+            self._commit(r, q, fresh, sums, sumsq, counts, ids, n_bad, aux_sums)
         if self.on_batch is not None:
             self.on_batch(self, {"batch": self.n_batches - 1, "pixels": int(flat.size),
                                  "samples": int(counts.sum()), "time_s": time.perf_counter() - t0})
 
-    def _commit(self, r, q, fresh, sums, sumsq, counts, ids, n_bad):
+    def _commit(self, r, q, fresh, sums, sumsq, counts, ids, n_bad, aux_sums=None):
         self._sum[r, q] += sums
+        if aux_sums is not None:
+            self._aux_sum[r, q] += aux_sums
         self._sumsq[r, q] += sumsq
         self._count[r, q] += counts
         # recall() re-reads the current running mean for free.
@@ -642,7 +781,7 @@ class LiveMitsubaOracle(PixelOracle):
         atomic_save_npz(
             path, format=_STATE_FORMAT, shape=np.asarray(self.shape), seed=self.seed, spp=self.spp,
             has_ids=self._want_ids, sum=self._sum, sumsq=self._sumsq, count=self._count, ids=self._ids,
-            mask=self._mask,
+            mask=self._mask, has_aux=self.has_aux, aux_sum=self._aux_sum,
             counters=np.array([self.n_evaluated, self.n_requests, self.n_calls, self.n_batches,
                                self.n_invalid_samples], np.int64),
             time_s=self.time_s,
@@ -662,19 +801,24 @@ class LiveMitsubaOracle(PixelOracle):
         except (ValueError, OSError) as e:
             raise OracleError(f"{path}: not a live-oracle state file ({e})") from None
         with z:
-            need = {"format", "shape", "seed", "spp", "has_ids", "sum", "sumsq", "count", "ids", "mask", "counters", "time_s"}
+            need = {"format", "shape", "seed", "spp", "has_ids", "sum", "sumsq", "count", "ids", "mask", "counters",
+                    "time_s", "has_aux", "aux_sum"}
             if not need <= set(z.files):
                 raise OracleError(f"{path}: not a live-oracle state file (missing {sorted(need - set(z.files))})")
             if int(z["format"]) != _STATE_FORMAT:
-                raise OracleError(f"{path}: state format {int(z['format'])}, expected {_STATE_FORMAT}")
+                raise OracleError(f"{path}: state format {int(z['format'])}, expected {_STATE_FORMAT}"
+                                  + (" (format 1 has no albedo and normal; start the run again)"
+                                     if int(z["format"]) == 1 else ""))
             for name, have, mine in (("shape", tuple(int(v) for v in z["shape"]), tuple(self.shape)),
                                      ("seed", int(z["seed"]), self.seed), ("spp", int(z["spp"]), self.spp),
-                                     ("ids", bool(z["has_ids"]), self._want_ids)):
+                                     ("ids", bool(z["has_ids"]), self._want_ids),
+                                     ("aux", bool(z["has_aux"]), self.has_aux)):
                 if have != mine:
                     raise OracleError(f"{path}: state has {name}={have} but this oracle has {name}={mine}")
             self._sum[...] = z["sum"]
             self._sumsq[...] = z["sumsq"]
             self._count[...] = z["count"]
+            self._aux_sum[...] = z["aux_sum"]
             self._ids[...] = z["ids"]
             self._mask[...] = z["mask"]
             (self.n_evaluated, self.n_requests, self.n_calls, self.n_batches,

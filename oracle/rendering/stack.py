@@ -10,10 +10,15 @@ import numpy as np
 from ..noisy import NoisyStack
 from ..stats import derive_seed
 from . import render
-from .live import primary_ids, scene_parts
+from .live import aux_integrator, primary_ids, scene_parts
 from .variant import renderer_version, variant
 
 __all__ = ["render_stack"]
+
+
+def _aux_note(scene_name, reason):
+    print(f"dcm-bench: note: {scene_name or 'the scene'}: {reason}; the noisy passes have colour only, "
+          "so denoisers get no albedo or normal", file=sys.stderr, flush=True)
 
 
 def _film_dict(d):
@@ -93,6 +98,12 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
     -------
     stack : NoisyStack
         ``ids`` are primary-hit object ids at pixel centres; ``lines`` only for named scenes.
+        ``albedo`` and ``normal`` of every pass come from Mitsuba's ``aov``
+        integrator at the pass's own seed and spp (:func:`aux_integrator`);
+        the colour passes are rendered exactly as without them. A scene whose
+        integrator cannot give AOVs gets colour-only passes, ``meta["aux"]``
+        says why, and one note is printed on stderr. ``meta["aux_time_s"]``
+        holds the AOV passes' times (``pass_time_s`` stays the colour's).
     """
     import mitsuba as mi
 
@@ -109,12 +120,24 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
         table = None
     W, H = (int(v) for v in sensor.film().crop_size())
     out = np.empty((passes, H, W, 3), np.float32)
-    times = []
+    aov, why_not = aux_integrator(integrator)
+    albedo = normal = None
+    if aov is not None:
+        albedo = np.empty((passes, H, W, 3), np.float32)
+        normal = np.empty((passes, H, W, 3), np.float32)
+    times, aux_times = [], []
     for k in range(passes):
         t0 = time.perf_counter()
         img = mi.render(mscene, sensor=sensor, integrator=integrator, spp=spp_per_pass, seed=derive_seed(seed, k))
         out[k] = np.asarray(img, dtype=np.float32)[..., :3]
         times.append(time.perf_counter() - t0)
+        if aov is not None:
+            t0 = time.perf_counter()
+            # Same sensor, seed and spp as the colour: the same samples (see aux_integrator).
+            a = np.asarray(mi.render(mscene, sensor=sensor, integrator=aov, spp=spp_per_pass,
+                                     seed=derive_seed(seed, k)), dtype=np.float32)
+            albedo[k], normal[k] = a[..., -6:-3], a[..., -3:]
+            aux_times.append(time.perf_counter() - t0)
         if progress:
             print(f"render_stack: pass {k + 1}/{passes} at {spp_per_pass} spp, {times[-1]:.2f} s", file=sys.stderr)
     t0 = time.perf_counter()
@@ -140,6 +163,10 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
         "rfilter": str(sensor.film().rfilter()).split("[")[0].strip(),
         "pass_time_s": times,
         "reference_time_s": t_ref,
+        "aux": "albedo,normal" if aov is not None else f"none: {why_not}",
+        "aux_time_s": aux_times,
     })
     meta.setdefault("scene", "")
-    return NoisyStack(out, spp_per_pass, ref, ids=ids, lines=lines, meta=meta)
+    if aov is None:
+        _aux_note(meta["scene"], why_not)
+    return NoisyStack(out, spp_per_pass, ref, ids=ids, lines=lines, meta=meta, albedo=albedo, normal=normal)
