@@ -305,3 +305,39 @@ def test_frozen_kernels_give_the_values_of_plain_tracing(scene):
     for a, b in ((0, 7), (7, 40), (40, 41), (41, H * W)):  # requests of different sizes replay one recording
         np.testing.assert_array_equal(frozen.evaluate(rows[a:b], cols[a:b])[0], plain.evaluate(rows[a:b], cols[a:b])[0])
     assert frozen._tracer._frozen is not None  # no fallback happened
+
+
+# -- albedo and normal beside the colour (issue 23, item 2) -----------------------------------------------------
+def test_aux_leaves_the_colour_bit_identical_and_gives_the_scenes_albedo(scene):
+    rows, cols = all_pixels()
+    with_aux = LiveMitsubaOracle(scene, spp=4, seed=5)
+    without = LiveMitsubaOracle(scene, spp=4, seed=5, aux=False)
+    assert with_aux.has_aux and not without.has_aux and without.aux_reason == "not asked for"
+    for c in (1, 3):
+        a, _ = with_aux.evaluate(rows, cols, confidence=c)
+        b, _ = without.evaluate(rows, cols, confidence=c)
+        np.testing.assert_array_equal(a, b)
+    albedo, normal = with_aux.aux(rows, cols)
+    assert albedo.shape == normal.shape == (H * W, 3) and albedo.dtype == normal.dtype == np.float32
+    # Every reflectance of the box scene is diffuse: 0.7 grey floor, (0.7, 0.1, 0.1) red wall, 0.5 sphere.
+    assert 0.0 <= albedo.min() and albedo.max() <= 0.7 + 1e-6
+    assert np.isclose(albedo, [0.7, 0.1, 0.1], atol=1e-6).all(axis=1).any()
+    assert np.isclose(albedo, 0.5, atol=1e-6).all(axis=1).any()
+    assert (np.linalg.norm(normal, axis=1) <= 1 + 1e-5).all()
+    with pytest.raises(OracleError, match="records no albedo or normal: not asked for"):
+        without.aux(rows, cols)
+    with pytest.raises(OracleError, match="never evaluated"):
+        LiveMitsubaOracle(scene, spp=1).aux([0], [0])
+
+
+def test_aux_is_saved_and_restored_with_the_state(scene, tmp_path):
+    rows, cols = all_pixels()
+    part = LiveMitsubaOracle(scene, spp=2, seed=9)
+    part.evaluate(rows[:50], cols[:50])
+    part.save_state(tmp_path / "state.npz")
+    back = LiveMitsubaOracle(scene, spp=2, seed=9)
+    back.load_state(tmp_path / "state.npz")
+    for a, b in zip(back.aux(rows[:50], cols[:50]), part.aux(rows[:50], cols[:50])):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(OracleError, match="aux=True but this oracle has aux=False"):
+        LiveMitsubaOracle(scene, spp=2, seed=9, aux=False).load_state(tmp_path / "state.npz")
