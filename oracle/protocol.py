@@ -52,6 +52,11 @@ class Sampler(abc.ABC):
         ``True`` if the sampler cannot run without object ids / a line
         buffer. Samplers that merely *use* them when present leave these
         ``False`` and record what they fell back to in ``self.notes``.
+    ``needs_renderer`` (class attribute)
+        ``True`` if the sampler spends samples, not pixels, and so needs a
+        renderer's independent passes (a noisy stack or the live oracle:
+        an oracle with ``evaluate_adaptive``). :meth:`bind` refuses a
+        converged image (an HDR photograph, a user's EXR) in one line.
     ``stage_marks`` (instance attribute, dict str -> int)
         Named points in the run, as the evaluated-pixel count at which each
         was reached (for example DCM's ``end_subdivision``). The benchmark
@@ -83,6 +88,7 @@ class Sampler(abc.ABC):
     params: dict = {}
     needs_ids: bool = False
     needs_lines: bool = False
+    needs_renderer: bool = False
 
     def __init__(self, **params):
         self.config = validate(self.name or type(self).__name__, self.params, params)
@@ -122,6 +128,12 @@ class Sampler(abc.ABC):
         if self.needs_lines and self.lines is None:
             raise SamplerError(
                 f"{type(self).__name__} needs a line buffer, but the reference has no 'line' channel"
+            )
+        if self.needs_renderer and not callable(getattr(oracle, "evaluate_adaptive", None)):
+            raise SamplerError(
+                f"{self.name or type(self).__name__} needs a renderer: it spends samples of independent passes "
+                "(a noisy stack or the live oracle), and a converged image such as a photograph or a user's EXR "
+                "has one value per pixel"
             )
         self._setup()
         return self

@@ -4,6 +4,10 @@ These properties hold for any sampler that follows ``oracle.Sampler``:
 limits respected and counts monotone, ``reconstruct()`` evaluates nothing
 and returns a finite float32 (H, W, 3) image, the same seed gives the same
 mask and image, and 100% gives the reference exactly, on odd sizes too.
+
+A sampler that ``needs_renderer`` (``uniform-spp``) spends samples of
+independent passes: it runs the same properties on a noisy stack, where 100%
+is the mean of every pass, and must refuse a converged oracle in one line.
 """
 
 import numpy as np
@@ -11,11 +15,25 @@ import pytest
 
 from bench.run import registry
 from oracle import PixelOracle
+from oracle.errors import SamplerError
+from oracle.noisy import NoisyStack, NoisyStackOracle
 
 # Slow reconstructors are exercised on a smaller image; their cost grows fast with size.
 _SLOW = ("fsr", "biharmonic")
 # settings that change DCM's schedule or painting and are off by default go through the suite as well
 ALL_SPECS = registry.list_specs() + ["dcm[centres=true]", "dcm[fill=bilinear]", "dcm[descend=1]", "dcm[descend=4]"]
+
+
+def _needs_renderer(spec):
+    sampler = registry.make_sampler(spec)
+    return bool(getattr(getattr(sampler, "inner", sampler), "needs_renderer", False))
+
+
+# Samplers of independent passes run on a noisy stack below; every other one on the converged reference.
+RENDERER_SPECS = [s for s in ALL_SPECS if _needs_renderer(s)]
+ALL_SPECS = [s for s in ALL_SPECS if s not in RENDERER_SPECS]
+PIXEL_SAMPLERS = [n for n in registry.sampler_names() if not _needs_renderer(n)]
+RENDERER_SAMPLERS = [n for n in registry.sampler_names() if _needs_renderer(n)]
 
 
 def _shape_for(spec):
@@ -78,7 +96,7 @@ def test_full_budget_gives_reference_exactly(spec, scene_like):
     np.testing.assert_array_equal(s.reconstruct(), ref.radiance)
 
 
-@pytest.mark.parametrize("spec", registry.sampler_names())
+@pytest.mark.parametrize("spec", PIXEL_SAMPLERS)
 @pytest.mark.parametrize("shape", [(1, 1), (2, 9), (9, 2), (17, 31), (64, 40)])
 def test_odd_sizes(spec, shape, scene_like):
     s, o, ref = _bound(spec, scene_like(shape))
@@ -88,7 +106,7 @@ def test_odd_sizes(spec, shape, scene_like):
     np.testing.assert_array_equal(s.reconstruct(), ref.radiance)
 
 
-@pytest.mark.parametrize("spec", registry.sampler_names())
+@pytest.mark.parametrize("spec", PIXEL_SAMPLERS)
 def test_runs_without_ids_or_lines(spec, scene_like):
     s, o, ref = _bound(spec, scene_like((29, 41), with_ids=False, with_lines=False))
     s.run_to(o.n_pixels // 8)
@@ -97,7 +115,7 @@ def test_runs_without_ids_or_lines(spec, scene_like):
     np.testing.assert_array_equal(s.reconstruct(), ref.radiance)
 
 
-@pytest.mark.parametrize("spec", registry.sampler_names())
+@pytest.mark.parametrize("spec", PIXEL_SAMPLERS)
 def test_error_at_60pct_not_worse_than_at_5pct(spec, scene_like):
     # Not a quality ranking: only that more pixels never make the image much worse overall.
     s, o, ref = _bound(spec, scene_like((48, 64)))
@@ -106,6 +124,90 @@ def test_error_at_60pct_not_worse_than_at_5pct(spec, scene_like):
         s.run_to(int(f * o.n_pixels))
         errs.append(np.abs(s.reconstruct() - ref.radiance).sum() / np.abs(ref.radiance).sum())
     assert errs[2] <= errs[0] + 1e-6
+
+
+# -- samplers of a renderer's passes, on a noisy stack ------------------------------------------------------
+K_STACK = 4
+
+
+def _stack(ref, K=K_STACK, seed=0):
+    """K noisy passes (Gaussian, 10% of the mean) around ``ref``'s radiance, with albedo and normal."""
+    rng = np.random.default_rng(seed)
+    rad = ref.radiance
+    passes = rad[None] + 0.1 * float(rad.mean()) * rng.standard_normal((K,) + rad.shape).astype(np.float32)
+    aux = np.broadcast_to(np.float32(0.5), passes.shape)
+    return NoisyStack(passes, 2, rad, ids=ref.ids, lines=ref.lines, albedo=aux, normal=aux)
+
+
+def _bound_stack(spec, ref, *, seed=0):
+    stack = _stack(ref)
+    oracle = NoisyStackOracle(stack)
+    return registry.make_sampler(spec).bind(oracle, seed=seed), oracle, stack
+
+
+def _run_out(s, o, cap=10**9):
+    """Step until the sampler finishes or spends nothing."""
+    while not s.finished:
+        before = o.n_samples
+        s.step(cap)
+        if o.n_samples == before:
+            break
+
+
+@pytest.mark.parametrize("spec", RENDERER_SPECS)
+def test_renderer_sampler_refuses_a_converged_oracle_in_one_line(spec, scene_like):
+    with pytest.raises(SamplerError, match="needs a renderer") as info:
+        registry.make_sampler(spec).bind(PixelOracle(scene_like((9, 11))), seed=0)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("spec", RENDERER_SPECS)
+def test_renderer_sampler_steps_respect_limit_and_counts_are_monotone(spec, scene_like):
+    s, o, _ = _bound_stack(spec, scene_like((37, 53)))
+    last_px, last_samples = 0, 0
+    for limit in (1, 7, 0, 50, 3, 200, 1000, 5000):
+        spent = s.step(limit)
+        assert 0 <= spent <= limit
+        assert o.n_evaluated == last_px + spent
+        assert o.n_samples >= last_samples
+        last_px, last_samples = o.n_evaluated, o.n_samples
+    assert o.mask.sum() == o.n_evaluated
+
+
+@pytest.mark.parametrize("spec", RENDERER_SPECS)
+def test_renderer_sampler_reconstructs_without_evaluating(spec, scene_like):
+    s, o, stack = _bound_stack(spec, scene_like((37, 53)))
+    H, W = stack.shape
+    img0 = s.reconstruct()
+    assert img0.shape == (H, W, 3) and img0.dtype == np.float32
+    for limit in (20, 300, H * W, 2 * H * W):
+        s.step(limit)
+        counts = (o.n_evaluated, o.n_requests, o.n_calls, o.n_samples)
+        img = s.reconstruct()
+        assert (o.n_evaluated, o.n_requests, o.n_calls, o.n_samples) == counts
+        assert img.shape == (H, W, 3) and img.dtype == np.float32 and np.isfinite(img).all()
+
+
+@pytest.mark.parametrize("spec", RENDERER_SPECS)
+def test_renderer_sampler_same_seed_same_result(spec, scene_like):
+    results = []
+    for _ in range(2):
+        s, o, _ = _bound_stack(spec, scene_like((37, 53)), seed=11)
+        s.step(int(1.3 * o.n_pixels))
+        results.append((o.mask.copy(), o.n_samples, s.reconstruct()))
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    assert results[0][1] == results[1][1]
+    np.testing.assert_array_equal(results[0][2], results[1][2])
+
+
+@pytest.mark.parametrize("spec", RENDERER_SPECS)
+@pytest.mark.parametrize("shape", [(1, 1), (2, 9), (9, 2), (17, 31)])
+def test_renderer_sampler_full_budget_is_the_mean_of_every_pass(spec, shape, scene_like):
+    s, o, stack = _bound_stack(spec, scene_like(shape))
+    _run_out(s, o)
+    assert s.finished
+    assert o.n_samples == K_STACK * stack.spp_per_pass * o.n_pixels
+    np.testing.assert_array_equal(s.reconstruct(), stack.mean_of(K_STACK))
 
 
 def _declared(group_names, loader):

@@ -159,7 +159,8 @@ def test_sampler_bound_to_stack_oracle_sees_only_pass_values(name):
     assert counts == (oracle.n_evaluated, oracle.n_requests, oracle.n_samples)
     assert img.dtype == np.float32 and np.isfinite(img).all()
     s.run_to(oracle.n_pixels)
-    np.testing.assert_array_equal(s.reconstruct(), stack.mean_of(2))
+    # uniform-spp counts its own passes (not the oracle's default confidence): every pixel once is one pass.
+    np.testing.assert_array_equal(s.reconstruct(), stack.mean_of(1 if s.needs_renderer else 2))
     assert not np.array_equal(s.reconstruct(), truth)
     np.testing.assert_array_equal(oracle.mask, np.ones((21, 17), bool))
 

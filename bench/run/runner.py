@@ -36,7 +36,7 @@ from oracle.io.files import (
 
 from bench.run.cluster import connect, run_on_cluster, write_files
 from bench.run.config import parse_checkpoints, parse_seeds
-from bench.run.registry import parse_specs
+from bench.run.registry import make_sampler, parse_specs
 from bench.run.single import run_one
 from bench.store.layout import RunLayout
 from bench.run.sources import SceneSource, load_reference, output_image, reference_floor, scale_of, scene_source
@@ -195,6 +195,20 @@ def _check_scorable(label, work_shape, out_shape, scale):
     raise SceneError(f"scene {label!r}: its {h}x{w} image is too small to score; the metrics need at least {need}")
 
 
+def _refuse_renderer_peers(specs):
+    """Refuse, before any work, a spec whose sampler spends samples of a renderer's passes (``uniform-spp``).
+
+    ``run`` scores every sampler on a converged reference (a rendered scene's, a photograph, a user's EXR),
+    which has one value per pixel and no passes to spend.
+    """
+    for spec in specs:
+        sampler = make_sampler(spec)
+        if getattr(getattr(sampler, "inner", sampler), "needs_renderer", False):
+            raise ConfigError(f"sampler {spec.text!r} needs a renderer's independent passes, and dcm-bench run "
+                              "scores on converged references (a photograph or a user's EXR has no renderer at "
+                              "all); run it with dcm-bench equal-cost, on a noisy stack")
+
+
 def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="default", jobs=1, resume=False,
                progress=None, command=None, matrix_name=None, config=None, scheduler=None, scheduler_file=None):
     """Run every (scene, sampler spec, seed) and write the run directory.
@@ -245,6 +259,7 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
     specs = parse_specs(samplers)  # SamplerSpec objects pass through; text is parsed here, once
+    _refuse_renderer_peers(specs)
     if isinstance(scenes, (str, Path, Reference)) or (
         isinstance(scenes, tuple) and len(scenes) == 2 and isinstance(scenes[1], Reference)
     ):
