@@ -67,8 +67,12 @@ class NoisyStack:
     albedo, normal : (K, H, W, 3) float32 ndarray, optional
         First-hit albedo (diffuse reflectance) and world-space shading
         normal of each pass, the mean over the same samples as its colour
-        (0 where the samples miss). Both or neither; a scene whose
-        integrator gives no AOVs has neither.
+        (0 where the samples miss), as Mitsuba gives them. Both or neither;
+        a scene whose integrator gives no AOVs has neither. Mitsuba's albedo
+        of a glossy conductor is its lobe's peak, far above 1 (69 on
+        ``tori``'s rough aluminium at ``ci``); it is kept here as recorded,
+        and :meth:`aux_of` and :meth:`NoisyStackOracle.aux` clip it to
+        [0, 1], the range a denoiser such as OIDN takes.
     """
 
     passes: np.ndarray
@@ -161,7 +165,7 @@ class NoisyStack:
         Returns
         -------
         albedo, normal : (H, W, 3) float32 ndarray
-            Means over passes ``0..c-1``.
+            Means over passes ``0..c-1``; the albedo clipped to [0, 1].
 
         Raises
         ------
@@ -171,7 +175,7 @@ class NoisyStack:
         c = _check_confidence(c, self.n_passes)
         if not self.has_aux:
             raise InvalidReference(_no_aux_message(self.meta))
-        return _average(self.albedo, c), _average(self.normal, c)
+        return _clip_albedo(_average(self.albedo, c)), _average(self.normal, c)
 
     def as_reference(self):
         """The converged render as a :class:`~oracle.core.Reference` (for scoring)."""
@@ -180,6 +184,12 @@ class NoisyStack:
         meta["stack_passes"] = self.n_passes
         meta["stack_spp"] = self.spp_per_pass
         return Reference(self.reference, ids=self.ids, lines=self.lines, meta=meta)
+
+
+def _clip_albedo(albedo):
+    # Mitsuba's diffuse reflectance of a glossy conductor is its lobe's peak (up to ~70 here); a denoiser takes
+    # albedo in [0, 1], and near 1 is what OIDN advises for a bright metal (its reflectivity at normal incidence).
+    return np.clip(albedo, 0.0, 1.0, out=albedo)
 
 
 def _no_aux_message(meta):
@@ -532,7 +542,8 @@ class NoisyStackOracle(PixelOracle):
         -------
         albedo, normal : (n, 3) float32 ndarray
             Means over passes ``0..paid-1`` of each pixel (the passes its
-            latest colour averages at its highest confidence).
+            latest colour averages at its highest confidence); the albedo
+            clipped to [0, 1] (see :class:`NoisyStack`).
 
         Raises
         ------
@@ -549,7 +560,7 @@ class NoisyStackOracle(PixelOracle):
             sel = c == cv
             albedo[sel] = _average(self._albedo[:, rows[sel], cols[sel]], int(cv))
             normal[sel] = _average(self._normal[:, rows[sel], cols[sel]], int(cv))
-        return albedo, normal
+        return _clip_albedo(albedo), normal
 
     def _confidences(self, confidence, n):
         if confidence is None:

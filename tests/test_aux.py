@@ -116,6 +116,19 @@ def test_noisy_oracle_gives_the_aux_of_the_passes_each_pixel_paid_for():
         o.aux([5], [6])
 
 
+def test_albedo_above_1_is_kept_in_the_stack_and_clipped_for_denoisers():
+    s = _stack(K=2)
+    s.albedo[:, 0, 0] = 3.0  # Mitsuba's albedo of a glossy conductor: its lobe's peak
+    s.albedo[:, 0, 1] = -0.5
+    back = NoisyStack(s.passes, 2, s.reference, albedo=s.albedo, normal=s.normal)
+    assert back.albedo.max() == 3.0
+    albedo, _ = back.aux_of(2)
+    assert albedo[0, 0].tolist() == [1.0, 1.0, 1.0] and albedo[0, 1].tolist() == [0.0, 0.0, 0.0]
+    o = NoisyStackOracle(back)
+    o.evaluate([0, 0], [0, 1], confidence=2)
+    np.testing.assert_array_equal(o.aux([0, 0], [0, 1])[0], [[1, 1, 1], [0, 0, 0]])
+
+
 def test_oracles_without_aux_say_so_in_one_line():
     o = NoisyStackOracle(_stack(aux=False))
     o.evaluate([0], [0])
@@ -202,6 +215,19 @@ def test_stack_of_a_diffuse_scene_has_albedo_in_0_1_and_unit_normals(cornell):
     np.testing.assert_allclose(norm, 1.0, atol=1e-5)
     assert (np.linalg.norm(s.normal, axis=-1) <= 1.0 + 1e-5).all()
     assert (s.normal[:, outside] == 0).all() and (s.albedo[:, outside] == 0).all()  # misses: none
+
+
+@pytest.mark.slow
+def test_glossy_metal_albedo_is_recorded_as_mitsuba_gives_it_and_clipped_for_denoisers(tmp_path):
+    s = render_stack("tori", quality="ci", passes=1, spp_per_pass=4, reference_spp=16, cache_dir=tmp_path,
+                     progress=False)
+    assert s.albedo.max() > 1.5  # rough aluminium: eval_diffuse_reflectance is the lobe's peak
+    o = NoisyStackOracle(s)
+    H, W = s.shape
+    rows, cols = np.divmod(np.arange(H * W), W)
+    o.evaluate(rows, cols)
+    albedo, _ = o.aux(rows, cols)
+    assert albedo.min() >= 0.0 and albedo.max() == 1.0
 
 
 @pytest.mark.slow

@@ -565,6 +565,8 @@ class LiveMitsubaOracle(PixelOracle):
         Returns
         -------
         albedo, normal : (n, 3) float32 ndarray
+            The albedo clipped to [0, 1], as :meth:`oracle.noisy.NoisyStackOracle.aux` does (Mitsuba's albedo
+            of a glossy conductor is its lobe's peak, far above 1).
 
         Raises
         ------
@@ -575,7 +577,7 @@ class LiveMitsubaOracle(PixelOracle):
         if not self.has_aux:
             raise OracleError(f"this live oracle records no albedo or normal: {self.aux_reason}")
         mean = self._aux_sum[rows, cols] / np.maximum(self._count[rows, cols], 1)[:, None]
-        return mean[:, :3].astype(np.float32), mean[:, 3:].astype(np.float32)
+        return np.clip(mean[:, :3], 0.0, 1.0).astype(np.float32), mean[:, 3:].astype(np.float32)
 
     @property
     def n_samples(self):
