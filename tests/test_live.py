@@ -240,6 +240,9 @@ assert np.isfinite(rgb).all() and rgb.max() > 0, rgb
 assert o.n_samples == 48 and o.variant == "scalar_rgb"
 names = [s.id() for s in scene.shapes()]
 assert ids.reshape(3, 4)[0, 0] == names.index("left") + 1, ids
+albedo, normal = o.aux(rows, cols)  # the AOVs of the same samples, in the scalar loop too
+assert albedo.shape == normal.shape == (12, 3) and 0 <= albedo.min() and albedo.max() <= 0.7 + 1e-6, albedo
+assert albedo.max() > 0 and (np.linalg.norm(normal, axis=1) <= 1 + 1e-5).all(), normal
 print("ok", float(rgb.mean()))
 """
 
