@@ -24,8 +24,10 @@ def _stack(shape=(6, 7), K=4, aux=True, seed=0):
     passes = rng.random((K, H, W, 3), dtype=np.float32)
     ref = passes.mean(axis=0)
     kk = np.arange(K, dtype=np.float32)[:, None, None, None]
-    albedo = np.broadcast_to(kk / 10, passes.shape).copy() if aux else None
-    normal = np.concatenate([np.zeros((K, H, W, 2), np.float32), np.broadcast_to(kk, (K, H, W, 1))], -1) if aux else None
+    if not aux:
+        return NoisyStack(passes, 2, ref, meta={"scene": "synthetic"})
+    albedo = np.broadcast_to(kk / 10, passes.shape).copy()
+    normal = np.concatenate([np.zeros((K, H, W, 2), np.float32), np.broadcast_to(kk, (K, H, W, 1))], -1)
     return NoisyStack(passes, 2, ref, meta={"scene": "synthetic"}, albedo=albedo, normal=normal)
 
 

@@ -119,7 +119,7 @@ def test_run_refuses_it_before_any_work_with_exit_2(tmp_path, capsys, spec):
 def test_on_the_live_oracle_every_pixel_gets_k_times_spp_samples_with_their_aux():
     from oracle.rendering.live import LiveMitsubaOracle
 
-    o = LiveMitsubaOracle.for_scene("cornell", quality="ci", work_shape=(12, 18), spp=2, with_lines=False)
+    o = LiveMitsubaOracle.for_scene("cornell", quality="ci", work_shape=(12, 18), spp=2, with_lines=False, aux=True)
     s = registry.make_sampler("uniform-spp[passes=3]").bind(o, seed=0)
     s.run_to_share(100.0 * 2 / 3)
     H, W = o.shape

@@ -233,7 +233,7 @@ sys.path.insert(0, sys.argv[2])
 from conftest import make_box_scene
 from oracle.rendering.live import LiveMitsubaOracle
 scene = mi.load_dict(make_box_scene(3, 4), optimize=False)
-o = LiveMitsubaOracle(scene, spp=4, seed=1)
+o = LiveMitsubaOracle(scene, spp=4, seed=1, aux=True)
 rows, cols = np.divmod(np.arange(12), 4)
 rgb, ids = o.evaluate(rows, cols)
 assert np.isfinite(rgb).all() and rgb.max() > 0, rgb
@@ -313,9 +313,9 @@ def test_frozen_kernels_give_the_values_of_plain_tracing(scene):
 # -- albedo and normal beside the colour (issue 23, item 2) -----------------------------------------------------
 def test_aux_leaves_the_colour_bit_identical_and_gives_the_scenes_albedo(scene):
     rows, cols = all_pixels()
-    with_aux = LiveMitsubaOracle(scene, spp=4, seed=5)
-    without = LiveMitsubaOracle(scene, spp=4, seed=5, aux=False)
-    assert with_aux.has_aux and not without.has_aux and without.aux_reason == "not asked for"
+    with_aux = LiveMitsubaOracle(scene, spp=4, seed=5, aux=True)
+    without = LiveMitsubaOracle(scene, spp=4, seed=5)  # off by default: timings without a denoiser stay as they were
+    assert with_aux.has_aux and not without.has_aux and without.aux_reason == "not asked for (aux=True)"
     for c in (1, 3):
         a, _ = with_aux.evaluate(rows, cols, confidence=c)
         b, _ = without.evaluate(rows, cols, confidence=c)
@@ -327,18 +327,18 @@ def test_aux_leaves_the_colour_bit_identical_and_gives_the_scenes_albedo(scene):
     assert np.isclose(albedo, [0.7, 0.1, 0.1], atol=1e-6).all(axis=1).any()
     assert np.isclose(albedo, 0.5, atol=1e-6).all(axis=1).any()
     assert (np.linalg.norm(normal, axis=1) <= 1 + 1e-5).all()
-    with pytest.raises(OracleError, match="records no albedo or normal: not asked for"):
+    with pytest.raises(OracleError, match=r"records no albedo or normal: not asked for \(aux=True\)"):
         without.aux(rows, cols)
     with pytest.raises(OracleError, match="never evaluated"):
-        LiveMitsubaOracle(scene, spp=1).aux([0], [0])
+        LiveMitsubaOracle(scene, spp=1, aux=True).aux([0], [0])
 
 
 def test_aux_is_saved_and_restored_with_the_state(scene, tmp_path):
     rows, cols = all_pixels()
-    part = LiveMitsubaOracle(scene, spp=2, seed=9)
+    part = LiveMitsubaOracle(scene, spp=2, seed=9, aux=True)
     part.evaluate(rows[:50], cols[:50])
     part.save_state(tmp_path / "state.npz")
-    back = LiveMitsubaOracle(scene, spp=2, seed=9)
+    back = LiveMitsubaOracle(scene, spp=2, seed=9, aux=True)
     back.load_state(tmp_path / "state.npz")
     for a, b in zip(back.aux(rows[:50], cols[:50]), part.aux(rows[:50], cols[:50])):
         np.testing.assert_array_equal(a, b)

@@ -4,9 +4,10 @@ Cost is wall-clock time (``time_s``, the oracle's own) and samples. Work is
 committed batch by batch, so an interrupted request keeps what it finished,
 and the state can be saved and loaded to resume a run.
 
-Beside the colour, each sample records the first-hit albedo and shading
-normal as Mitsuba's ``aov`` integrator gives them (:func:`aux_integrator`),
-so a denoiser can be given what the renderer has at the samples paid for.
+With ``aux=True``, each sample also records the first-hit albedo and
+shading normal as Mitsuba's ``aov`` integrator gives them
+(:func:`aux_integrator`), so a denoiser can be given what the renderer has
+at the samples paid for.
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ class _Tracer:
         W, H = (int(v) for v in self.sensor.film().crop_size())
         self.shape = (H, W)
         self.integrator = scene.integrator() if integrator is None else integrator
-        self.aov, self.aux_reason = aux_integrator(self.integrator) if aux else (None, "not asked for")
+        self.aov, self.aux_reason = aux_integrator(self.integrator) if aux else (None, "not asked for (aux=True)")
         self.shapes = list(scene.shapes())
         if id_table is None:
             self.object_of = np.arange(len(self.shapes) + 1, dtype=np.uint32)
@@ -436,12 +437,15 @@ class LiveMitsubaOracle(PixelOracle):
     meta : dict, optional
         Extra metadata (scene name, ...) stored with the oracle's reference record.
     aux : bool
-        Record each sample's first-hit albedo and shading normal (default
-        True; :meth:`aux` returns their means). Their primary rays are traced
-        in the same kernel as the colour, inside ``time_s``; the colour is
-        the same to the bit with or without them. An integrator that
-        Mitsuba's ``aov`` cannot wrap gives none (``has_aux`` False,
-        ``aux_reason`` says why).
+        Record each sample's first-hit albedo and shading normal
+        (:meth:`aux` returns their means), for a denoiser run on this
+        oracle. Their primary rays are traced in the same kernel as the
+        colour, inside ``time_s``: about 15-19 % more oracle time on
+        ``cornell`` and ``office`` (8 spp at every pixel, ``ci``), so it is
+        off by default and the timings of samplers without a denoiser stay
+        what they were. The colour is the same to the bit either way. An
+        integrator that Mitsuba's ``aov`` cannot wrap gives none
+        (``has_aux`` False, ``aux_reason`` says why).
 
     Notes
     -----
@@ -466,7 +470,7 @@ class LiveMitsubaOracle(PixelOracle):
 
     def __init__(self, scene, *, sensor=None, integrator=None, id_table=None, spp=16, seed=0, lines=None,
                  ids=True, budget=None, sample_budget=None, batch_samples=1 << 22, on_batch=None, meta=None,
-                 aux=True):
+                 aux=False):
         self._tracer = _Tracer(scene, sensor=sensor, integrator=integrator, id_table=id_table, aux=bool(aux))
         H, W = self._tracer.shape
         self.spp = int(spp)
