@@ -240,3 +240,132 @@ def test_every_parameter_declares_a_check_and_a_bad_value_is_refused_by_the_spec
     # the default, given explicitly, is accepted
     default = str(declared.default).lower() if isinstance(declared.default, bool) else declared.default
     registry.parse_spec(spec("none" if default is None else default))
+
+
+# -- SOURCE+denoiser: the same pixels and counts as the source, its image denoised ---------------------------
+# A denoiser changes the image, not the pixels: the composition must spend exactly what its source spends, step by
+# step, evaluate nothing while reconstructing, and be deterministic. 100% is no longer the reference exactly; it is
+# exactly the denoiser's output on the source's 100% image (the reference, or the mean of every pass), which is
+# close to it: rel L1 of the denoised 37x53 reference 0.0090 for oidn and 0.0026 for nlmeans (measured), so 0.02.
+from bench.run.denoisers import denoiser_names, make_denoiser  # noqa: E402
+from oracle.reconstruct import linear_fill  # noqa: E402
+
+DENOISED_TOL = 0.02
+DENOISED_SPECS = [f"{s}+{d}" for s in PIXEL_SAMPLERS for d in denoiser_names()] + ["stratified+fsr+nlmeans"]
+AUX_SPECS = [f"{s}+{d}" for s in RENDERER_SAMPLERS for d in denoiser_names()] + [
+    "uniform-spp+oidn[aux=albedo+normal]", "dcm[confidence=2]+oidn[aux=albedo]",
+    "adaptive-spp+oidn[aux=albedo+normal]"]
+
+
+def _source_of(spec):
+    """The spec without its denoiser: the image source the denoiser runs after."""
+    s = registry.parse_spec(spec)
+    return str(registry.SamplerSpec(s.sampler, s.params, s.reconstructor, s.recon_params))
+
+
+def _aux_stack(ref, K=K_STACK, seed=0):
+    """As :func:`_stack`, with albedo and normal that differ from pass to pass and from pixel to pixel."""
+    rng = np.random.default_rng(seed + 1)
+    stack = _stack(ref, K, seed)
+    shape = stack.passes.shape
+    albedo = np.clip(0.5 + 0.2 * rng.standard_normal(shape), 0, 1).astype(np.float32)
+    normal = rng.standard_normal(shape).astype(np.float32)
+    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+    return NoisyStack(stack.passes, 2, ref.radiance, ids=ref.ids, lines=ref.lines, albedo=albedo, normal=normal)
+
+
+def _pair(spec, make_oracle, seed=0):
+    """The composition and its bare source, each bound to its own oracle of the same data."""
+    out = []
+    for s in (spec, _source_of(spec)):
+        o = make_oracle()
+        out.append((registry.make_sampler(s).bind(o, seed=seed), o))
+    return out
+
+
+def _counts(o):
+    return (o.n_evaluated, o.n_requests, o.n_calls, o.n_samples)
+
+
+def _check_against_source(spec, make_oracle, limits):
+    (s, o), (b, ob) = _pair(spec, make_oracle)
+    assert s.reconstruct().dtype == np.float32
+    for limit in limits:
+        assert s.step(limit) == b.step(limit)
+        np.testing.assert_array_equal(o.mask, ob.mask)
+        assert _counts(o) == _counts(ob) and s.finished == b.finished
+        counts = _counts(o)
+        img = s.reconstruct()
+        assert _counts(o) == counts  # reconstructing (and denoising) evaluates nothing
+        assert img.shape == b.reconstruct().shape and img.dtype == np.float32 and np.isfinite(img).all()
+        assert s.denoise_s is not None and s.denoise_s >= 0
+    return s, o, b
+
+
+def test_the_denoised_source_is_the_source_as_the_spec_writes_it():
+    assert _source_of("stratified+fsr+nlmeans") == "stratified+fsr"
+    assert _source_of("uniform-spp+oidn[aux=albedo+normal]") == "uniform-spp"
+    assert _source_of("dcm+oidn") == "dcm"
+
+
+@pytest.mark.parametrize("spec", DENOISED_SPECS)
+def test_denoised_spends_what_its_source_spends_and_reconstructs_without_evaluating(spec, scene_like):
+    ref = scene_like(_shape_for(spec.replace("+nlmeans", "")))
+    _check_against_source(spec, lambda: PixelOracle(ref), (1, 7, 0, 50, 200, 1000))
+
+
+@pytest.mark.parametrize("spec", DENOISED_SPECS)
+def test_denoised_same_seed_same_result(spec, scene_like):
+    ref = scene_like(_shape_for(spec.replace("+nlmeans", "")))
+    images = []
+    for _ in range(2):
+        s, o, _ = _bound(spec, ref, seed=11)
+        s.run_to(int(0.08 * o.n_pixels))
+        images.append(s.reconstruct())
+    np.testing.assert_array_equal(images[0], images[1])
+
+
+@pytest.mark.parametrize("spec", DENOISED_SPECS)
+def test_denoised_full_budget_is_the_denoised_reference(spec, scene_like):
+    ref = scene_like(_shape_for(spec.replace("+nlmeans", "")))
+    s, o, _ = _bound(spec, ref)
+    s.run_to(o.n_pixels)
+    assert s.finished and o.n_evaluated == o.n_pixels
+    img = s.reconstruct()
+    den = registry.parse_spec(spec)
+    np.testing.assert_array_equal(img, make_denoiser(den.denoiser, **dict(den.denoise_params)).denoise(ref.radiance))
+    if ref.shape == (37, 53):
+        assert np.abs(img - ref.radiance).sum() / np.abs(ref.radiance).sum() < DENOISED_TOL
+
+
+@pytest.mark.parametrize("spec", AUX_SPECS)
+def test_denoised_renderer_sources_on_a_stack(spec, scene_like):
+    ref = scene_like((37, 53))
+    stack = _aux_stack(ref)
+    H, W = stack.shape
+    s, o, b = _check_against_source(spec, lambda: NoisyStackOracle(stack), (20, 300, H * W, 2 * H * W))
+    # Spent to the end, the composition is the denoiser on the source's image and on the albedo and normal of
+    # exactly the passes each pixel paid for (linear fill where a pixel has none), never the reference.
+    _run_out(s, o)
+    _run_out(b, b.oracle)
+    assert _counts(o) == _counts(b.oracle)
+    den = registry.parse_spec(spec)
+    rows, cols = np.nonzero(o.mask)
+    albedo, normal = o.aux(rows, cols)
+    given = {}
+    for key, values in (("albedo", albedo), ("normal", normal)):
+        if key in s.denoiser.aux:
+            given[key] = (values.reshape(H, W, 3) if rows.size == H * W
+                          else linear_fill(rows, cols, values, (H, W)))
+    assert sorted(given) == sorted(s.denoiser.aux)
+    want = make_denoiser(den.denoiser, **dict(den.denoise_params)).denoise(b.reconstruct(), **given)
+    np.testing.assert_array_equal(s.reconstruct(), want)
+
+
+@pytest.mark.parametrize("spec", ["dcm+oidn[aux=albedo]", "adaptive-spp+oidn[aux=albedo+normal]",
+                                  "stratified+fsr+oidn[aux=albedo+normal]"])
+def test_denoiser_aux_on_a_converged_oracle_is_refused_before_any_evaluation(spec, scene_like):
+    o = PixelOracle(scene_like((9, 11)))
+    with pytest.raises(SamplerError, match="uses albedo") as info:
+        registry.make_sampler(spec).bind(o, seed=0)
+    assert "\n" not in str(info.value) and "aux=none" in str(info.value) and o.n_calls == 0

@@ -25,7 +25,7 @@ def test_parse_parametrized_and_composed():
     "spec, match",
     [
         ("nosuch", r"unknown sampler 'nosuch'; valid samplers: .*dcm.*random"),
-        ("random+nosuch", r"unknown reconstructor 'nosuch'; valid reconstructors: .*fsr"),
+        ("random+nosuch", r"unknown reconstructor or denoiser 'nosuch' in .*; valid denoisers: .*oidn.*; valid reconstructors: .*fsr"),
         ("random[foo=1]", r"unknown parameter\(s\) foo"),
         ("dcm[zz=1]", r"valid parameters: .*tc"),
         ("random[foo]", "expected key=value"),
@@ -147,3 +147,108 @@ def test_make_sampler_takes_the_spec_and_keeps_it():
     s = registry.make_sampler(spec)
     assert s.spec is spec and s.name == "random+linear"
     assert registry.make_sampler("dcm[tc=0.1]").config["tc"] == 0.1
+
+
+# -- SOURCE+denoiser ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("text, canonical, stages", [
+    ("dcm+oidn", "dcm+oidn", ("dcm", None, "oidn")),
+    (" adaptive-spp + oidn ", "adaptive-spp+oidn", ("adaptive-spp", None, "oidn")),
+    ("dcm[confidence=auto]+oidn", "dcm[confidence=auto]+oidn", ("dcm", None, "oidn")),
+    ("stratified+fsr+nlmeans", "stratified+fsr+nlmeans", ("stratified", "fsr", "nlmeans")),
+    # The + inside brackets is a value, not a stage.
+    ("uniform-spp+oidn[aux=albedo+normal]", "uniform-spp+oidn[aux=albedo+normal]", ("uniform-spp", None, "oidn")),
+    ("random+linear+oidn[aux=albedo, quality=fast]", "random+linear+oidn[aux=albedo,quality=fast]",
+     ("random", "linear", "oidn")),
+])
+def test_a_denoiser_composes_after_any_source(text, canonical, stages):
+    spec = registry.parse_spec(text)
+    assert str(spec) == canonical and (spec.sampler, spec.reconstructor, spec.denoiser) == stages
+    assert registry.parse_spec(str(spec)) == spec
+    assert spec.parts()[-1][0] == registry.DENOISER_GROUP
+    sampler = registry.make_sampler(spec)
+    assert isinstance(sampler, registry.DenoisedSampler) and sampler.spec is spec
+    assert registry.base_sampler(sampler).name == stages[0] and sampler.denoiser.name == stages[2]
+    assert sampler.name == "+".join(n for n in stages if n)
+
+
+def test_denoise_params_are_kept_apart_and_checked():
+    spec = registry.parse_spec("dcm[tc=0.1]+fsr+oidn[aux=albedo+normal]")
+    assert spec.params == (("tc", 0.1),) and spec.recon_params == () and spec.denoise_params == (
+        ("aux", "albedo+normal"),)
+    assert registry.make_sampler(spec).denoiser.aux == ("albedo", "normal")
+    # Options that clash only together are refused with the spec, as a plugin's own check says.
+    with pytest.raises(SamplerError, match="cleanaux=true needs aux"):
+        registry.parse_spec("dcm+oidn[cleanaux=true]")
+    with pytest.raises(SamplerError, match="oidn: parameter aux must be one of"):
+        registry.SamplerSpec("dcm", denoiser="oidn", denoise_params={"aux": "depth"})
+    with pytest.raises(SamplerError, match="without a denoiser"):
+        registry.SamplerSpec("dcm", denoise_params={"aux": "albedo"})
+
+
+@pytest.mark.parametrize("text, match, valid", [
+    ("random+nosuch", r"unknown reconstructor or denoiser 'nosuch'", "reconstructors"),
+    ("random+oidn+fsr", r"has a reconstructor after its denoiser \(grammar: SAMPLER\[\+RECONSTRUCTOR\]\[\+DENOISER\]\)",
+     "reconstructors"),
+    ("random+oidn+nlmeans", r"more than one '\+denoiser'", "denoisers"),
+    ("random+fsr+oidn+nlmeans", r"more than one '\+denoiser'", "denoisers"),
+])
+def test_a_bad_stage_order_or_name_is_refused_in_one_line_listing_the_valid_ones(text, match, valid):
+    from bench.run.denoisers import denoiser_names
+
+    with pytest.raises(SamplerError, match=match) as info:
+        registry.parse_spec(text)
+    message = str(info.value)
+    assert "\n" not in message
+    names = _RECONS if valid == "reconstructors" else denoiser_names()
+    assert f"valid {valid}: {', '.join(names)}" in message
+    if "nosuch" in text:
+        assert f"valid denoisers: {', '.join(denoiser_names())}" in message
+
+
+def test_the_spec_texts_of_existing_samplers_do_not_change():
+    # Every sampler, every sampler+reconstructor: the results.csv text is what it was before denoisers.
+    for text in registry.list_specs():
+        spec = registry.parse_spec(text)
+        assert str(spec) == text and spec.denoiser is None and spec.denoise_params == ()
+        assert not isinstance(registry.make_sampler(spec), registry.DenoisedSampler)
+
+
+def _aux_stack(shape=(20, 24), K=3, seed=0):
+    from oracle.noisy import NoisyStack
+
+    rng = np.random.default_rng(seed)
+    rad = rng.uniform(0.2, 1.0, shape + (3,)).astype(np.float32)
+    passes = (rad[None] * rng.uniform(0.5, 1.5, (K,) + shape + (3,))).astype(np.float32)
+    albedo = rng.uniform(0, 1, (K,) + shape + (3,)).astype(np.float32)
+    normal = rng.standard_normal((K,) + shape + (3,)).astype(np.float32)
+    return NoisyStack(passes, 2, rad, albedo=albedo, normal=normal)
+
+
+def test_aux_of_a_partial_image_is_the_linear_fill_of_the_evaluated_pixels():
+    from oracle.noisy import NoisyStackOracle
+    from oracle.reconstruct import linear_fill
+
+    o = NoisyStackOracle(_aux_stack())
+    s = registry.make_sampler("stratified[confidence=2]+oidn[aux=albedo+normal]").bind(o, seed=1)
+    s.step(90)
+    rows, cols = np.nonzero(o.mask)
+    albedo, normal = o.aux(rows, cols)
+    given = s._aux_images()
+    np.testing.assert_array_equal(given["albedo"], linear_fill(rows, cols, albedo, o.shape))
+    np.testing.assert_array_equal(given["normal"], linear_fill(rows, cols, normal, o.shape))
+    # The evaluated pixels keep the albedo of the two passes they paid for.
+    np.testing.assert_allclose(given["albedo"][rows, cols], o._albedo[:2, rows, cols].mean(axis=0), rtol=1e-6)
+    img = s.reconstruct()
+    assert img.dtype == np.float32 and np.isfinite(img).all() and s.denoise_s > 0
+
+
+def test_a_stack_without_aux_refuses_an_aux_denoiser_at_bind():
+    from oracle.noisy import NoisyStack, NoisyStackOracle
+
+    st = _aux_stack()
+    bare = NoisyStack(st.passes, 2, st.reference)
+    o = NoisyStackOracle(bare)
+    with pytest.raises(SamplerError, match="uses albedo and normal images.*NoisyStackOracle has none"):
+        registry.make_sampler("uniform-spp+oidn[aux=albedo+normal]").bind(o, seed=0)
+    assert o.n_samples == 0
+    registry.make_sampler("uniform-spp+oidn").bind(NoisyStackOracle(bare), seed=0)  # colour only is fine

@@ -1,11 +1,23 @@
-"""Find samplers and reconstructors by name, parse specs like ``dcm[tc=0.1]+fsr`` into :class:`SamplerSpec`, build them.
+"""Find samplers, reconstructors and denoisers by name, parse specs like ``dcm[tc=0.1]+fsr+oidn`` into :class:`SamplerSpec`, build them.
 
-Plugins are discovered through the entry-point groups ``dcm_bench.samplers``
-and ``dcm_bench.reconstructors``, so a third-party distribution adds a
-sampler by declaring one in its own ``pyproject.toml``::
+Plugins are discovered through the entry-point groups ``dcm_bench.samplers``,
+``dcm_bench.reconstructors`` and ``dcm_bench.denoisers``
+(:mod:`bench.run.denoisers`), so a third-party distribution adds a sampler by
+declaring one in its own ``pyproject.toml``::
 
     [project.entry-points."dcm_bench.samplers"]
     mysampler = "mypkg.module:MySampler"
+
+The grammar of a spec::
+
+    SPEC  := SAMPLER [ "+" RECONSTRUCTOR ] [ "+" DENOISER ]
+    PART  := NAME [ "[" key=value { "," key=value } "]" ]
+
+A ``+`` inside brackets belongs to a value (``oidn[aux=albedo+normal]``), so
+stages are split only at top-level ``+``. A name after the sampler is looked
+up in the reconstructor group, then in the denoiser group; at most one of
+each, the reconstructor first (``stratified+fsr+nlmeans``, ``dcm+oidn``). The
+canonical text (``str(spec)``) joins the stages in that order.
 """
 
 from __future__ import annotations
@@ -15,12 +27,16 @@ import functools
 import re
 from importlib import metadata
 
+import numpy as np
+
 from oracle.errors import ConfigError
 from oracle.params import validate
 from oracle.protocol import Reconstructor, Sampler, SamplerError
+from oracle.reconstruct import linear_fill
 
 # Defined beside the run-directory reader, which orders every table and figure by it.
 from bench.store.rundir import PAPER_SAMPLERS
+from bench.run.denoisers import DENOISER_GROUP, denoiser_class, denoiser_names, make_denoiser
 
 __all__ = [
     "SAMPLER_GROUP",
@@ -32,9 +48,13 @@ __all__ = [
     "list_specs",
     "parse_spec",
     "parse_specs",
+    "parse_denoiser",
+    "with_denoiser",
     "make_sampler",
     "make_reconstructor",
     "ComposedSampler",
+    "DenoisedSampler",
+    "base_sampler",
 ]
 
 SAMPLER_GROUP = "dcm_bench.samplers"
@@ -125,13 +145,30 @@ def _pairs(what, params):
 
 
 #: The stages a ``+NAME`` after the sampler may name, in text order: entry-point group and the
-#: SamplerSpec fields of its name and params (a denoiser stage would follow the reconstructor).
-_FOLLOWING = ((RECONSTRUCTOR_GROUP, "reconstructor", "recon_params"),)
+#: SamplerSpec fields of its name and params. A name is looked up in these groups in this order.
+_FOLLOWING = ((RECONSTRUCTOR_GROUP, "reconstructor", "recon_params"),
+              (DENOISER_GROUP, "denoiser", "denoise_params"))
+_KIND = {SAMPLER_GROUP: "sampler", RECONSTRUCTOR_GROUP: "reconstructor", DENOISER_GROUP: "denoiser"}
+
+
+def _split_stages(spec):
+    """``spec`` cut at every ``+`` outside brackets (``oidn[aux=albedo+normal]`` stays whole)."""
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(spec):
+        if ch == "[":
+            depth += 1
+        elif ch == "]":
+            depth = max(0, depth - 1)
+        elif ch == "+" and depth == 0:
+            parts.append(spec[start:i])
+            start = i + 1
+    parts.append(spec[start:])
+    return parts
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class SamplerSpec:
-    """A validated sampler spec: ``sampler[params]``, optionally ``+reconstructor[params]``.
+    """A validated sampler spec: ``sampler[params]``, optionally ``+reconstructor[params]``, then ``+denoiser[params]``.
 
     Text becomes a spec once, at a boundary (the command line, a TOML
     matrix or thresholds file), through :func:`parse_spec`; the runner, the
@@ -152,6 +189,11 @@ class SamplerSpec:
     reconstructor : str, optional
         Registered reconstructor name (``+fsr``).
     recon_params : tuple of (str, object) pairs or dict, optional
+    denoiser : str, optional
+        Registered denoiser name (``+oidn``), applied to the image the
+        sampler (or its reconstructor) gives; built here once, so a denoiser
+        whose library is missing is refused with the spec.
+    denoise_params : tuple of (str, object) pairs or dict, optional
 
     Notes
     -----
@@ -165,6 +207,8 @@ class SamplerSpec:
     params: tuple = ()
     reconstructor: str | None = None
     recon_params: tuple = ()
+    denoiser: str | None = None
+    denoise_params: tuple = ()
 
     def __post_init__(self):
         if not isinstance(self.sampler, str) or not self.sampler:
@@ -177,6 +221,9 @@ class SamplerSpec:
                 raise SamplerError(f"{self.sampler}: {params_field} given without a {name_field}")
         for group, name, params in self.parts():
             _check_params(_registered(group, name), name, dict(params))
+        if self.denoiser is not None:
+            # Options that only clash together (oidn's cleanaux without aux) and a missing library, refused here.
+            make_denoiser(self.denoiser, **dict(self.denoise_params))
 
     def parts(self):
         """``(entry-point group, name, params)`` of each stage, in the order the text writes them."""
@@ -227,18 +274,39 @@ def parse_spec(spec):
     if not isinstance(spec, str) or not spec.strip():
         raise SamplerError(f"sampler spec must be a non-empty string, got {spec!r}; "
                            f"valid samplers: {', '.join(sampler_names())}")
-    first, *rest = spec.split("+")
-    if len(rest) > len(_FOLLOWING):
-        raise SamplerError(f"sampler spec {spec!r} has more than one '+reconstructor'; "
-                           f"valid reconstructors: {', '.join(reconstructor_names())}")
+    first, *rest = _split_stages(spec)
     name, params = _parse_part(first, spec)
     _registered(SAMPLER_GROUP, name)
-    stages = {}
-    for (group, name_field, params_field), text in zip(_FOLLOWING, rest):
-        rname, rparams = _parse_part(text, spec)
-        _registered(group, rname)
-        stages[name_field], stages[params_field] = rname, tuple(rparams.items())
+    stages, last = {}, -1
+    for text in rest:
+        sname, sparams = _parse_part(text, spec)
+        at = _stage_index(sname, spec)
+        group, name_field, params_field = _FOLLOWING[at]
+        if at <= last:
+            kind = _KIND[group]
+            what = (f"more than one '+{kind}'" if at == last
+                    else f"a {kind} after its {_KIND[_FOLLOWING[last][0]]}")
+            raise SamplerError(f"sampler spec {spec!r} has {what} (grammar: SAMPLER[+RECONSTRUCTOR][+DENOISER]); "
+                               f"valid {kind}s: {', '.join(_names(group))}")
+        _registered(group, sname)
+        stages[name_field], stages[params_field] = sname, tuple(sparams.items())
+        last = at
     return SamplerSpec(name, tuple(params.items()), **stages)
+
+
+def _names(group):
+    return {SAMPLER_GROUP: sampler_names, RECONSTRUCTOR_GROUP: reconstructor_names,
+            DENOISER_GROUP: denoiser_names}[group]()
+
+
+def _stage_index(name, spec):
+    """Which row of ``_FOLLOWING`` a name after the sampler belongs to: the first group that registers it."""
+    for i, (group, _, _) in enumerate(_FOLLOWING):
+        if name in _names(group):
+            return i
+    raise SamplerError(f"unknown reconstructor or denoiser {name!r} in {spec!r}; "
+                       f"valid denoisers: {', '.join(denoiser_names()) or '(none)'}; "
+                       f"valid reconstructors: {', '.join(reconstructor_names())}")
 
 
 def parse_specs(samplers):
@@ -267,16 +335,68 @@ def parse_specs(samplers):
     return specs
 
 
+def parse_denoiser(text):
+    """Parse and check one denoiser stage on its own, ``NAME[key=value,...]`` (``--denoise oidn[aux=albedo]``).
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    name : str
+    params : tuple of (str, object) pairs
+        In the order written; checked, and the denoiser built once (a
+        missing library is refused here).
+    text : str
+        Canonical spelling, as it follows ``+`` in a spec.
+
+    Raises
+    ------
+    SamplerError
+        Unparsable text, an unknown or uninstalled denoiser (the message
+        lists the valid ones), or a parameter it refuses.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise SamplerError(f"denoiser must be a non-empty NAME[key=value,...], got {text!r}; "
+                           f"valid denoisers: {', '.join(denoiser_names()) or '(none)'}")
+    m = _PART.match(text)
+    if not m:
+        raise SamplerError(f"cannot parse denoiser {text!r}: expected NAME or NAME[key=value,...]; "
+                           f"valid denoisers: {', '.join(denoiser_names()) or '(none)'}")
+    name, params = _parse_part(text, text)
+    params = _pairs(name, params)
+    _check_params(denoiser_class(name), name, dict(params))
+    make_denoiser(name, **dict(params))
+    return name, params, _format_part(name, params)
+
+
+def with_denoiser(spec, name, params=()):
+    """``spec`` followed by the denoiser ``name[params]`` (``dcm[confidence=8]`` -> ``dcm[confidence=8]+oidn``).
+
+    Raises
+    ------
+    SamplerError
+        ``spec`` has a denoiser already.
+    """
+    spec = parse_spec(spec)
+    if spec.denoiser is not None:
+        raise SamplerError(f"sampler spec {spec.text!r} has a denoiser already; one denoiser per spec")
+    return SamplerSpec(spec.sampler, spec.params, spec.reconstructor, spec.recon_params, denoiser=name,
+                       denoise_params=params)
+
+
 def _check_params(cls, name, params):
     validate(name, cls.params, params)
 
 
 def _registered(group, name):
     """The plugin class registered as ``name`` in ``group``; an unknown name lists the valid ones."""
+    if group == DENOISER_GROUP:
+        return denoiser_class(name)  # an unknown name lists the valid ones there
     if name not in _entry_points(group):
-        kind, names = (("sampler", sampler_names()) if group == SAMPLER_GROUP
-                       else ("reconstructor", reconstructor_names()))
-        raise SamplerError(f"unknown {kind} {name!r}; valid {kind}s: {', '.join(names)}")
+        kind = _KIND[group]
+        raise SamplerError(f"unknown {kind} {name!r}; valid {kind}s: {', '.join(_names(group))}")
     return _load(group, name)
 
 
@@ -314,12 +434,21 @@ def make_sampler(spec):
     spec = parse_spec(spec)
     sampler = _load(SAMPLER_GROUP, spec.sampler)(**dict(spec.params))
     sampler.spec = spec
-    if spec.reconstructor is None:
-        return sampler
-    recon = make_reconstructor(spec.reconstructor, **dict(spec.recon_params))
-    composed = ComposedSampler(sampler, recon)
-    composed.spec = spec
-    return composed
+    if spec.reconstructor is not None:
+        recon = make_reconstructor(spec.reconstructor, **dict(spec.recon_params))
+        sampler = ComposedSampler(sampler, recon)
+        sampler.spec = spec
+    if spec.denoiser is not None:
+        sampler = DenoisedSampler(sampler, make_denoiser(spec.denoiser, **dict(spec.denoise_params)))
+        sampler.spec = spec
+    return sampler
+
+
+def base_sampler(sampler):
+    """The sampler that chooses the pixels, under any ``+reconstructor`` and ``+denoiser`` wrappers."""
+    while isinstance(sampler, (ComposedSampler, DenoisedSampler)):
+        sampler = sampler.inner
+    return sampler
 
 
 class ComposedSampler(Sampler):
@@ -360,6 +489,96 @@ class ComposedSampler(Sampler):
         return self.inner.sample_set()
 
 
+class DenoisedSampler(Sampler):
+    """``source+denoiser``: any sampler (or ``sampler+reconstructor``) whose image a denoiser cleans.
+
+    The inner sampler chooses and evaluates the pixels; :meth:`reconstruct`
+    is its image denoised. The denoiser sees only what a renderer has at
+    that cost: the colour and, when its ``aux`` names them, the albedo and
+    normal of the passes paid for (:meth:`PixelOracle.aux`, free). Where a
+    sampler evaluated only some pixels, the albedo and normal of the others
+    are the Delaunay-linear fill of the evaluated ones
+    (:func:`oracle.reconstruct.linear_fill`), as the colour's would be.
+    Binding refuses, before any evaluation, an oracle without them (a
+    converged reference, a photograph) when ``aux`` asks for them.
+
+    Attributes
+    ----------
+    denoise_s : float or None
+        Wall time of the last denoising (the denoiser's ``last_s``); it is
+        part of :meth:`reconstruct`'s time, which the drivers report as
+        ``reconstruct_s``.
+    """
+
+    params: dict = {}
+
+    def __init__(self, inner, denoiser):
+        super().__init__()
+        self.inner = inner
+        self.denoiser = denoiser
+        self.name = f"{inner.name}+{denoiser.name}"
+        self.needs_ids = inner.needs_ids
+        self.needs_lines = inner.needs_lines
+        self.needs_renderer = base_sampler(inner).needs_renderer
+        self.denoise_s = None
+
+    @property
+    def stage(self):
+        """The stage of the sampler underneath (None if it reports none)."""
+        for obj in (self.inner, getattr(self.inner, "inner", None)):
+            stage = getattr(obj, "stage", None)
+            if stage is not None:
+                return stage
+        return None
+
+    def _setup(self):
+        if self.denoiser.aux and not getattr(self.oracle, "has_aux", False):
+            raise SamplerError(
+                f"{self.denoiser.name} uses {' and '.join(self.denoiser.aux)} images, which come from a renderer's "
+                f"passes, and this {type(self.oracle).__name__} has none (a converged reference, a photograph or "
+                "a stack rendered without them); use aux=none")
+        self.inner.bind(self.oracle, seed=self.seed)
+        self.notes = self.inner.notes
+        self.stage_marks = self.inner.stage_marks
+
+    def step(self, max_evals):
+        # The inner sampler says when it is finished (uniform-spp goes on after every pixel has one pass).
+        spent = self.inner.step(max_evals)
+        self.finished = self.inner.finished
+        return spent
+
+    def _step(self, max_evals):  # pragma: no cover - step() above drives the inner sampler
+        self.inner.step(max_evals)
+
+    def _aux_images(self):
+        given = {}
+        if not self.denoiser.aux:
+            return given
+        rows, cols = np.nonzero(self.oracle.mask)
+        if rows.size == 0:
+            return {k: np.zeros(self.shape + (3,), np.float32) for k in self.denoiser.aux}
+        albedo, normal = self.oracle.aux(rows, cols)
+        for key, values in (("albedo", albedo), ("normal", normal)):
+            if key not in self.denoiser.aux:
+                continue
+            if rows.size == self.oracle.n_pixels:
+                img = np.empty(self.shape + (3,), np.float32)
+                img[rows, cols] = values
+            else:
+                img = linear_fill(rows, cols, values, self.shape)
+            given[key] = np.ascontiguousarray(img, dtype=np.float32)
+        return given
+
+    def _reconstruct(self):
+        color = self.inner.reconstruct()
+        out = self.denoiser.denoise(color, **self._aux_images())
+        self.denoise_s = self.denoiser.last_s
+        return out
+
+    def sample_set(self):
+        return self.inner.sample_set()
+
+
 def _summary(obj):
     doc = (type(obj).__doc__ or "").strip().splitlines()
     params = ", ".join(f"{k}={v!r}" for k, v in obj.config.items()) or "(no parameters)"
@@ -381,6 +600,6 @@ def describe_registry():
             out.append(f"  {name:<14} {summary}")
             if params:
                 out.append(f"  {'':<14} {params}")
-    out.append("Spec syntax: NAME, NAME[key=value,...], NAME[...]+RECONSTRUCTOR[key=value,...]")
-    out.append("  e.g. dcm   dcm[tc=0.1]   stratified+fsr   random+linear")
+    out.append("Spec syntax: SAMPLER[key=value,...], then optionally +RECONSTRUCTOR[...], then +DENOISER[...]")
+    out.append("  e.g. dcm   dcm[tc=0.1]   stratified+fsr   random+linear   dcm+oidn   stratified+fsr+nlmeans")
     return out

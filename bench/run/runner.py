@@ -36,7 +36,7 @@ from oracle.io.files import (
 
 from bench.run.cluster import connect, run_on_cluster, write_files
 from bench.run.config import parse_checkpoints, parse_seeds
-from bench.run.registry import make_sampler, parse_specs
+from bench.run.registry import base_sampler, make_sampler, parse_specs
 from bench.run.single import run_one
 from bench.store.layout import RunLayout
 from bench.run.sources import SceneSource, load_reference, output_image, reference_floor, scale_of, scene_source
@@ -196,17 +196,21 @@ def _check_scorable(label, work_shape, out_shape, scale):
 
 
 def _refuse_renderer_peers(specs):
-    """Refuse, before any work, a spec whose sampler spends samples of a renderer's passes (``uniform-spp``).
+    """Refuse, before any work, a spec that needs a renderer's passes: ``uniform-spp``, or a denoiser's ``aux``.
 
     ``run`` scores every sampler on a converged reference (a rendered scene's, a photograph, a user's EXR),
     which has one value per pixel and no passes to spend.
     """
     for spec in specs:
         sampler = make_sampler(spec)
-        if getattr(getattr(sampler, "inner", sampler), "needs_renderer", False):
+        if getattr(base_sampler(sampler), "needs_renderer", False):
             raise ConfigError(f"sampler {spec.text!r} needs a renderer's independent passes, and dcm-bench run "
                               "scores on converged references (a photograph or a user's EXR has no renderer at "
                               "all); run it with dcm-bench equal-cost, on a noisy stack")
+        if getattr(getattr(sampler, "denoiser", None), "aux", ()):
+            raise ConfigError(f"sampler {spec.text!r}: {spec.denoiser} uses {' and '.join(sampler.denoiser.aux)} "
+                              "images from a renderer's passes, and dcm-bench run scores on converged references, "
+                              "which have none; use aux=none here, or dcm-bench equal-cost on a noisy stack")
 
 
 def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="default", jobs=1, resume=False,

@@ -29,7 +29,18 @@ def _params_json(spec):
     params = dict(spec.params)
     if spec.reconstructor and spec.recon_params:
         params["+" + spec.reconstructor] = dict(spec.recon_params)
+    if spec.denoiser and spec.denoise_params:
+        params["+" + spec.denoiser] = dict(spec.denoise_params)
     return json.dumps(params, sort_keys=True, default=str)
+
+
+def _notes_of(sampler):
+    """The sampler's notes; for a ``+denoiser`` spec, with this checkpoint's denoising time (part of reconstruct_s)."""
+    notes = list(map(str, sampler.notes))
+    denoise_s = getattr(sampler, "denoise_s", None)
+    if denoise_s is not None:
+        notes.append(f"reconstruct_s includes {sampler.denoiser.name}'s {denoise_s:.3f} s")
+    return "; ".join(notes)
 
 
 def _stage_of(sampler):
@@ -72,6 +83,16 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
     rows : list of dict
         One per checkpoint, keyed by :data:`COLUMNS`. A failure does not
         raise: checkpoints after it get ``status="error"`` rows.
+
+    Notes
+    -----
+    A ``+denoiser`` spec (``dcm+oidn``) is denoised inside ``reconstruct()``
+    (:class:`~bench.run.registry.DenoisedSampler`): the denoiser gets the
+    reconstructed colour, so its time is part of ``reconstruct_s`` and
+    ``wall_s``, and each row's notes give its share. The oracle here is a
+    converged reference, which has no albedo or normal: a denoiser whose
+    ``aux`` asks for them fails at bind, before any pixel is evaluated
+    (``dcm-bench run`` refuses such a spec before any work).
     """
     scale = scale_of(reference) if scale is None else int(scale)
     if reference_out is None:
@@ -129,7 +150,7 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
                 reconstruct_s=reconstruct_s,
                 oracle_s=oracle_s,
                 stage=_stage_of(sampler),
-                notes="; ".join(map(str, sampler.notes)),
+                notes=_notes_of(sampler),
                 status="ok",
             )
             if layout is not None:
