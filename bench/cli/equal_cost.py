@@ -7,7 +7,14 @@ from pathlib import Path
 from oracle.rendering.scenes import resolve_quality
 
 from bench.cli import invoked_command
-from bench.cost.equal_cost import check_budgets, check_relocation_specs, default_samplers, parse_budgets, run_scene
+from bench.cost.equal_cost import (
+    check_budgets,
+    check_denoisers,
+    check_relocation_specs,
+    default_samplers,
+    parse_budgets,
+    run_scene,
+)
 from bench.run.config import positive_int
 from bench.run.sources import rerenderable_scene
 
@@ -33,6 +40,9 @@ def register(subparsers):
     e.add_argument("--sampler", action="append", metavar="SPEC",
                    help="contestant, e.g. dcm[confidence=8] or adaptive-spp (repeatable; default dcm and stratified "
                         "at confidence=K and confidence=auto, and adaptive-spp)")
+    e.add_argument("--denoise", action="append", metavar="NAME[...]",
+                   help="denoiser after the renderer's images and every contestant, e.g. oidn or "
+                        "oidn[aux=albedo+normal] (repeatable): adds allpixel[c=k]+NAME and SPEC+NAME rows")
     e.add_argument("--budgets", metavar="B,...",
                    help="sample budgets in passes over every pixel, each in (0, K] (default 0.25,0.5,1,2,4,...,K)")
     e.add_argument("--seeds", default="1", metavar="N", help="sampler seeds 0..N-1 (default 1)")
@@ -50,13 +60,15 @@ def equal_cost_command(args):
     samplers = args.sampler or default_samplers(K)
     # Bad specs and confidences beyond K fail here, before anything renders.
     check_relocation_specs(samplers, K)
+    # An unknown or uninstalled denoiser is refused here too, listing the valid ones.
+    denoise = [text for _, _, text in check_denoisers(args.denoise or ())]
     budgets = None if args.budgets is None else check_budgets(parse_budgets(args.budgets), K)
     scene = rerenderable_scene(args.scene, quality=args.quality)
     label = Path(scene).stem if str(scene).lower().endswith(".xml") else str(scene)
     out = Path(args.output) if args.output else Path("runs") / f"equal-cost-{label}"
     lines, paths = run_scene(scene, out, label=label, quality=args.quality, passes=K, spp_per_pass=n,
                              reference_spp=ref_spp, samplers=samplers, budgets=budgets, seeds=range(n_seeds),
-                             report=args.report, command=invoked_command())
+                             report=args.report, command=invoked_command(), denoise=denoise)
     for line in lines:
         print(line)
     for p in paths:

@@ -39,6 +39,9 @@ def register(subparsers):
                    help="adaptive-spp spec timed up to DCM's error beside uniform spp (default "
                         "adaptive-spp[min_passes=4] in passes of 16 spp)")
     t.add_argument("--no-peers", action="store_true", help="skip the uniform and adaptive-spp time-to-error runs")
+    t.add_argument("--denoise", action="append", metavar="NAME[...]",
+                   help="also time both peers with this denoiser after them, e.g. oidn or oidn[aux=albedo+normal], "
+                        "denoise time included (repeatable; writes DIR/timing_denoised.csv)")
     t.add_argument("-o", "--output", metavar="DIR", help=f"output folder (default {DEFAULT_TIMING_OUTPUT})")
     t.set_defaults(func=timing_command)
 
@@ -49,7 +52,7 @@ def timing_command(args):
     # The specs are parsed here, once, and the settings check the quality and spp before anything renders.
     settings = TimingSettings(quality=args.quality, spp=spp, seed=seed, stage=args.stage,
                               sampler=parse_spec(args.sampler), peers=not args.no_peers, peer=check_peer(args.peer),
-                              progress=True)
+                              denoise=tuple(args.denoise or ()), progress=True)
     scenes = [rerenderable_scene(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
     out = Path(args.output) if args.output else DEFAULT_TIMING_OUTPUT
     results = []

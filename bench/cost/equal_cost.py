@@ -13,7 +13,14 @@ spends samples of one :class:`~oracle.noisy.NoisyStack` (K passes of n spp):
 - ``adaptive-spp`` (:mod:`baselines.adaptive_spp`) is the production peer:
   every pixel, passes added where its half-buffer error is high (Cycles,
   Mitsuba PR #1731). It is not relocation, so :func:`summarize` reports it
-  apart from the relocation contestants.
+  apart from the relocation contestants;
+- with ``denoise=("oidn", ...)`` (``--denoise``), each denoiser adds
+  ``allpixel[c=k]+NAME`` (the renderer's image at k passes, denoised with the
+  albedo and normal of the same k passes when its ``aux`` asks) and
+  ``SPEC+NAME`` for every contestant (the same run, its image denoised:
+  :class:`~bench.run.registry.DenoisedSampler`). :func:`summarize` keeps the
+  denoised rows apart from the verdict, which stays undenoised against
+  undenoised, and names the best of them.
 
 Budgets are given in *passes*: budget ``b`` is ``b * n * H * W`` samples, the
 cost of ``allpixel[c=b]``. All images are scored with :mod:`bench.measure.metrics` on
@@ -28,7 +35,8 @@ rows follow :data:`bench.store.results.COLUMNS` with these meanings:
   throughput measured when the stack was rendered (``allpixel[c=k]`` gets the
   measured time of its k passes). This is optimistic for pixel subsets, which
   trace at about half that throughput (``dcm-bench timing`` measures it);
-- ``sampler_s``, ``reconstruct_s``: the sampler's own measured times;
+- ``sampler_s``, ``reconstruct_s``: the sampler's own measured times; a
+  denoiser's time is part of ``reconstruct_s`` (the notes give its share);
 - ``wall_s``: ``sampler_s + reconstruct_s + oracle_s``, the modelled wall time
   of producing the image.
 
@@ -63,7 +71,7 @@ from oracle.rendering.render import get_reference, reference_key
 from oracle.rendering.scenes import resolve_quality
 from oracle.rendering.stack import render_stack
 
-from bench.cost.equal_cost_table import ALLPIXEL, PEERS, write_tables
+from bench.cost.equal_cost_table import ALLPIXEL, PEERS, allpixel_column, is_denoised, write_tables
 from bench.measure.metrics import HIGHER_IS_BETTER, compute_metrics, rel_l1, rel_l2
 from bench.run import registry
 from bench.run.sources import DEFAULT_SCALE, output_image, reference_floor
@@ -81,6 +89,7 @@ __all__ = [
     "get_stack",
     "check_relocation_specs",
     "check_budgets",
+    "check_denoisers",
     "run_equal_cost",
     "equal_cost_figures",
     "summarize",
@@ -226,6 +235,43 @@ def check_relocation_specs(samplers, passes):
     return list(out.values())
 
 
+def check_denoisers(denoise):
+    """Denoiser stages (``--denoise``) parsed and checked, deduplicated in order.
+
+    Parameters
+    ----------
+    denoise : sequence of str
+        ``NAME[key=value,...]``, as ``--denoise`` takes them.
+
+    Returns
+    -------
+    denoisers : list of (str, tuple, str)
+        ``(name, params, text)`` of :func:`bench.run.registry.parse_denoiser`.
+
+    Raises
+    ------
+    SamplerError
+        An unknown or uninstalled denoiser (listing the valid ones) or a bad parameter.
+    """
+    out = {}
+    for item in denoise or ():
+        name, params, text = registry.parse_denoiser(item)
+        out.setdefault(text, (name, params, text))
+    return list(out.values())
+
+
+def _stack_denoisers(stack, denoise):
+    """``(name, params, text, Denoiser)`` of each denoiser; one that asks for aux on a stack without them is refused."""
+    out = [(name, params, text, registry.make_denoiser(name, **dict(params)))
+           for name, params, text in check_denoisers(denoise)]
+    for name, _, text, den in out:
+        if den.aux and not stack.has_aux:
+            why = stack.meta.get("aux") or "it was rendered without albedo and normal"
+            raise ConfigError(f"--denoise {text}: {name} uses {' and '.join(den.aux)} images and this stack has "
+                              f"none ({why}); use {name} without aux")
+    return out
+
+
 def check_budgets(budgets, K):
     """Budgets in passes, sorted and deduplicated; each must lie in ``(0, K]``."""
     K = int(K)
@@ -255,7 +301,7 @@ def _score(row, ref_work, ref_out, work, scale):
     return out
 
 
-def _allpixel_rows(stack, ctx):
+def _allpixel_rows(stack, ctx, denoiser=None):
     K, n = stack.n_passes, stack.spp_per_pass
     H, W = stack.shape
     times = ctx["pass_times"]
@@ -263,10 +309,21 @@ def _allpixel_rows(stack, ctx):
     for c in ctx["allpixel"]:
         t0 = time.perf_counter()
         work = stack.mean_of(c)
-        recon_s = time.perf_counter() - t0
+        params = {"c": c}
         spec = f"{ALLPIXEL}[c={c}]"
+        extra = ""
+        if denoiser is not None:
+            name, dparams, text, den = denoiser
+            # The albedo and normal of the same c passes: what the renderer wrote beside this colour.
+            albedo, normal = stack.aux_of(c) if den.aux else (None, None)
+            work = den.denoise(work, albedo=albedo, normal=normal)
+            spec += "+" + text
+            if dparams:
+                params["+" + name] = dict(dparams)
+            extra = f"; reconstruct_s includes {name}'s {den.last_s:.3f} s"
+        recon_s = time.perf_counter() - t0
         row = _base_row(ctx["scene"], ctx["quality"], (H, W))
-        row.update(sampler=spec, params=json.dumps({"c": c}), seed=0)
+        row.update(sampler=spec, params=json.dumps(params, sort_keys=True, default=str), seed=0)
         out = _score(row, stack.reference, ctx["ref_out"], work, ctx["scale"])
         render_s = float(sum(times[:c])) if times is not None else math.nan
         pct = 100.0 * c / K
@@ -274,7 +331,7 @@ def _allpixel_rows(stack, ctx):
                    n_samples=c * n * H * W, sampler_s=0.0, reconstruct_s=recon_s, oracle_s=render_s,
                    wall_s=recon_s + (render_s if math.isfinite(render_s) else 0.0), stage="all pixels",
                    notes=f"mean of passes 0..{c - 1} at every pixel ({c * n} spp); oracle_s: their measured "
-                         "render time",
+                         "render time" + extra,
                    status="ok")
         if ctx["layout"] is not None:
             atomic_save_npz(ctx["layout"].checkpoint_npz(ctx["scene"], spec, 0, pct), out=out,
@@ -291,7 +348,10 @@ def _sampler_rows(stack, spec, seed, ctx):
     bound = n * (K if c == "auto" else int(c))
     s_per_sample = ctx["s_per_sample"]
     base = _base_row(ctx["scene"], ctx["quality"], (H, W))
-    base.update(sampler=spec.text, params=json.dumps(dict(spec.params), sort_keys=True, default=str), seed=int(seed))
+    params = dict(spec.params)  # (a reconstructor's parameters have never been written here)
+    if spec.denoiser and spec.denoise_params:
+        params["+" + spec.denoiser] = dict(spec.denoise_params)
+    base.update(sampler=spec.text, params=json.dumps(params, sort_keys=True, default=str), seed=int(seed))
     rows = []
     sampler = None
     t_start = time.perf_counter()
@@ -334,6 +394,8 @@ def _sampler_rows(stack, spec, seed, ctx):
                 how = "oracle_s: stack look-ups (the stack has no render times)"
             pct = 100.0 * b / K
             notes = list(map(str, sampler.notes)) + [how]
+            if getattr(sampler, "denoise_s", None) is not None:
+                notes.append(f"reconstruct_s includes {sampler.denoiser.name}'s {sampler.denoise_s:.3f} s")
             if oracle.n_samples < target - bound:
                 notes.append(f"finished at {oracle.n_samples} samples, below the budget of {target}")
             row.update(checkpoint_pct=pct, evaluated_pct=100.0 * oracle.n_evaluated / (H * W),
@@ -367,7 +429,7 @@ def _sampler_rows(stack, spec, seed, ctx):
 
 # -- the comparison -----------------------------------------------------------------------------------------------
 def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=(0,), quality="", scale=None,
-                   stack_path=None, floor=None, command=None, progress=False):
+                   stack_path=None, floor=None, command=None, progress=False, denoise=()):
     """Run the equal-cost comparison on one stack and write a run directory.
 
     Parameters
@@ -397,17 +459,30 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
         Command line for the manifest (default ``sys.argv``).
     progress : bool, optional
         One line per contestant on stderr.
+    denoise : sequence of str, optional
+        Denoisers, ``NAME[key=value,...]`` (``oidn``, ``oidn[aux=albedo+normal]``):
+        each adds ``allpixel[c=k]+NAME`` and ``SPEC+NAME`` for every
+        contestant that has no denoiser of its own.
 
     Returns
     -------
     rows : list of dict
         Every row written, keyed by :data:`bench.store.results.COLUMNS`.
+
+    Raises
+    ------
+    ConfigError
+        A denoiser whose ``aux`` asks for albedo and normal on a stack
+        without them, before any row is written.
     """
     if not isinstance(stack, NoisyStack):
         raise TypeError(f"stack must be a NoisyStack, got {type(stack).__name__}")
     K = stack.n_passes
     specs = check_relocation_specs(default_samplers(K) if samplers is None else list(samplers), K)
     budgets = check_budgets(default_budgets(K) if budgets is None else budgets, K)
+    denoisers = _stack_denoisers(stack, denoise)
+    denoised = [registry.with_denoiser(spec, name, params) for name, params, _, _ in denoisers
+                for spec in specs if spec.denoiser is None]
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ConfigError("seeds: expected at least one seed")
@@ -453,7 +528,10 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
         "command": command if command is not None else shlex.join(sys.argv),
         "kind": "equal-cost",
         "scenes": [scene],
-        "samplers": [f"{ALLPIXEL}[c={c}]" for c in ctx["allpixel"]] + [s.text for s in specs],
+        "samplers": [f"{ALLPIXEL}[c={c}]" for c in ctx["allpixel"]] + [s.text for s in specs]
+                    + [f"{ALLPIXEL}[c={c}]+{text}" for _, _, text, _ in denoisers for c in ctx["allpixel"]]
+                    + [s.text for s in denoised],
+        "denoisers": [text for _, _, text, _ in denoisers],
         "checkpoints": [100.0 * b / K for b in budgets],
         "budgets_passes": budgets,
         "seeds": seeds,
@@ -473,7 +551,11 @@ def run_equal_cost(stack, out_dir, *, scene, samplers=None, budgets=None, seeds=
         rows = _allpixel_rows(stack, ctx)
         append_rows(layout.root, rows)
         written += rows
-        for spec in specs:
+        for den in denoisers:
+            rows = _allpixel_rows(stack, ctx, den)
+            append_rows(layout.root, rows)
+            written += rows
+        for spec in specs + denoised:
             for seed in seeds:
                 if progress:
                     print(f"equal-cost: {scene} {spec.text} seed {seed}", file=sys.stderr)
@@ -524,13 +606,13 @@ def equal_cost_figures(run_dir, *, metrics=("rel_l1", "relmse", "flip"), out_dir
         for metric in metrics:
             curves = plots.curve_data(rows, metric=metric, scene=scene, x="n_samples")
             joined = {}
-            parts = [v for k, v in curves.items() if k.startswith(ALLPIXEL + "[")]
-            if parts:
+            # allpixel[c=1], allpixel[c=2], ... join as one curve; allpixel[c=k]+oidn as another.
+            for col in sorted({allpixel_column(k) for k in curves} - {None}, key=lambda c: (c != ALLPIXEL, c)):
+                parts = [v for k, v in curves.items() if allpixel_column(k) == col]
                 order = np.argsort(np.concatenate([p["x"] for p in parts]))
-                joined[f"{ALLPIXEL} (c passes)"] = {k: np.concatenate([p[k] for p in parts])[order]
-                                                     for k in parts[0]}
-            joined.update({k: v for k, v in curves.items() if not k.startswith(ALLPIXEL + "[")})
-            colors = plots.sampler_colors([k for k in joined if not k.startswith(ALLPIXEL)])
+                joined[f"{col} (c passes)"] = {k: np.concatenate([p[k] for p in parts])[order] for k in parts[0]}
+            joined.update({k: v for k, v in curves.items() if allpixel_column(k) is None})
+            colors = plots.sampler_colors([k for k in joined if not k.startswith(f"{ALLPIXEL} (")])
             colors[f"{ALLPIXEL} (c passes)"] = "k"  # the renderer's own images: the line to beat
             fig = plots.metric_figure(joined, metric=metric, scene=f"{scene} at equal cost", x="n_samples",
                                       log=metric not in HIGHER_IS_BETTER,
@@ -567,18 +649,29 @@ def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
         ``"all-pixel"`` or ``"tie"``) and ``wins`` (verdict is relocation).
         ``peer`` and ``peer_value``: the best of :data:`PEERS` (adaptive-spp)
         at that budget, or None and NaN; it is not a relocation contestant.
+        ``denoised`` and ``denoised_value``: the best denoised row
+        (``allpixel[c=k]+NAME`` or ``SPEC+NAME``) at that budget, or None and
+        NaN; denoised rows take no part in the verdict.
     """
     ok = ok_rows(rows)
     out = []
     for r in ok:
-        if not str(r["sampler"]).startswith(ALLPIXEL + "["):
+        if allpixel_column(r["sampler"]) != ALLPIXEL:
             continue
         pct = float(r["checkpoint_pct"])
-        means = {}
+        means, den = {}, {}
         for q in ok:
-            if str(q["sampler"]).startswith(ALLPIXEL + "[") or abs(float(q["checkpoint_pct"]) - pct) > 1e-9:
+            if abs(float(q["checkpoint_pct"]) - pct) > 1e-9:
                 continue
-            means.setdefault(q["sampler"], []).append(float(q[metric]))
+            if is_denoised(q["sampler"]):
+                den.setdefault(q["sampler"], []).append(float(q[metric]))
+            elif allpixel_column(q["sampler"]) is None:
+                means.setdefault(q["sampler"], []).append(float(q[metric]))
+        denoised, denoised_v = None, math.nan
+        for name, vals in den.items():
+            v = float(np.mean(vals))
+            if denoised is None or v < denoised_v:
+                denoised, denoised_v = name, v
         best, best_v = None, math.nan
         peer, peer_v = None, math.nan
         for name, vals in means.items():
@@ -599,7 +692,8 @@ def summarize(rows, *, metric="rel_l1", tie_rtol=1e-3):
             verdict = "relocation" if best_v < ref_v else "all-pixel"
         out.append({"budget_pct": pct, "n_samples": int(float(r["n_samples"])), "allpixel_spec": r["sampler"],
                     "allpixel": ref_v, "best": best, "best_value": best_v, "verdict": verdict,
-                    "wins": verdict == "relocation", "peer": peer, "peer_value": peer_v})
+                    "wins": verdict == "relocation", "peer": peer, "peer_value": peer_v,
+                    "denoised": denoised, "denoised_value": denoised_v})
     return sorted(out, key=lambda d: d["budget_pct"])
 
 
@@ -612,7 +706,7 @@ def parse_budgets(text):
 
 
 def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4, reference_spp=None, samplers=None,
-              budgets=None, seeds=(0,), report=False, command=None):
+              budgets=None, seeds=(0,), report=False, command=None, denoise=()):
     """Render or load the scene's stack, run the comparison into ``out``, draw its figures.
 
     Returns
@@ -624,6 +718,7 @@ def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4,
     """
     stack, path = get_stack(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
                             reference_spp=reference_spp)
+    _stack_denoisers(stack, denoise)  # aux on a stack without albedo and normal: refused before any other work
     floor = None
     scale = int(resolve_quality(quality)["scale"])
     try:
@@ -633,7 +728,8 @@ def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4,
     except (OSError, ValueError):
         floor = None
     rows = run_equal_cost(stack, out, scene=label, samplers=samplers, budgets=budgets, seeds=seeds,
-                          quality=quality, scale=scale, stack_path=path, floor=floor, command=command, progress=True)
+                          quality=quality, scale=scale, stack_path=path, floor=floor, command=command, progress=True,
+                          denoise=denoise)
     words = {"relocation": "relocation wins", "all-pixel": "all-pixel wins", "tie": "tie"}
     summary = []
     for metric in ("rel_l1", "relmse", "flip"):
@@ -641,7 +737,9 @@ def run_scene(scene, out, *, label, quality="default", passes=8, spp_per_pass=4,
             reloc = (f"best relocation {line['best']} {line['best_value']:.4f}: {words[line['verdict']]}"
                      if line["best"] else "no relocation contestant")
             summary.append(f"{metric} at {line['n_samples']} samples: {line['allpixel_spec']} {line['allpixel']:.4f}, "
-                           f"{reloc}" + (f"; {line['peer']} {line['peer_value']:.4f}" if line["peer"] else ""))
+                           f"{reloc}" + (f"; {line['peer']} {line['peer_value']:.4f}" if line["peer"] else "")
+                           + (f"; best denoised {line['denoised']} {line['denoised_value']:.4f}"
+                              if line["denoised"] else ""))
     write_tables(out)
     paths = [Path(out) / "equal_cost_tables.md"] + equal_cost_figures(out) + plots.plot_run(out, x="n_samples", log=True,
                                                      metrics=["rel_l1", "rel_l2", "relmse", "flip"])

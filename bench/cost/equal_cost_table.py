@@ -3,25 +3,29 @@
 One row per budget (in passes over every pixel), one column per contestant:
 ``allpixel`` (the renderer's uniform image, at whole-pass budgets), the
 production peer ``adaptive-spp`` and the relocation samplers
-(``dcm[confidence=...]``, ``stratified[confidence=...]``); the value is the
-mean over seeds. The best value of a row is marked in bold.
+(``dcm[confidence=...]``, ``stratified[confidence=...]``), each denoised one
+(``allpixel+oidn``, ``dcm[confidence=8]+oidn``) right after its undenoised
+one; the value is the mean over seeds. The best value of a row is marked in bold.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from oracle.errors import DcmBenchError
 from oracle.io.files import atomic_write_text
 
 from bench.measure.metrics import HIGHER_IS_BETTER
+from bench.run.registry import SamplerSpec, parse_spec
 from bench.store.results import ok_rows, read_results
 from bench.store.rundir import read_references
 
-__all__ = ["ALLPIXEL", "PEERS", "cost_table", "format_table", "write_tables"]
+__all__ = ["ALLPIXEL", "PEERS", "allpixel_column", "is_denoised", "cost_table", "format_table", "write_tables"]
 
 # The renderer's own uniform image, at whole-pass budgets: the baseline column of every table.
 ALLPIXEL = "allpixel"
@@ -29,9 +33,36 @@ ALLPIXEL = "allpixel"
 PEERS = ("adaptive-spp",)
 
 
+def allpixel_column(name):
+    """Table column of an all-pixel row (``allpixel[c=4]+oidn`` -> ``allpixel+oidn``); None for other contestants."""
+    name = str(name)
+    if not name.startswith(ALLPIXEL + "["):
+        return None
+    return ALLPIXEL + name[name.index("]") + 1:]
+
+
+@functools.lru_cache(maxsize=None)
+def is_denoised(name):
+    """Whether a row's spec text ends in a denoiser (``dcm[confidence=8]+oidn``, ``allpixel[c=2]+nlmeans``)."""
+    col = allpixel_column(name)
+    if col is not None:
+        return col != ALLPIXEL
+    try:
+        return parse_spec(str(name)).denoiser is not None
+    except DcmBenchError:  # a spec of a plugin no longer installed: not one of ours to classify
+        return False
+
+
 def _order(name):
+    """Sort key of a table column: peers, DCM, the others; each denoised column right after its source's."""
     base = str(name).split("[")[0]
-    return (0 if base in PEERS else 1 if base == "dcm" else 2, str(name))
+    if str(name).startswith(ALLPIXEL + "+"):  # allpixel+oidn: right after allpixel, which comes first
+        return (-1, str(name), 1, str(name))
+    if is_denoised(name):
+        s = parse_spec(str(name))
+        source = SamplerSpec(s.sampler, s.params, s.reconstructor, s.recon_params)
+        return _order(str(source))[:2] + (1, str(name))
+    return (0 if base in PEERS else 1 if base == "dcm" else 2, str(name), 0, "")
 
 
 def cost_table(rows, *, metric):
@@ -68,7 +99,7 @@ def cost_table(rows, *, metric):
         pct = float(r["checkpoint_pct"])
         b = round(pct * K / 100.0, 6) if K else pct
         name = str(r["sampler"])
-        col = ALLPIXEL if name.startswith(ALLPIXEL + "[") else name
+        col = allpixel_column(name) or name
         vals.setdefault((b, col), []).append(float(r[metric]))
         n = int(float(r["n_samples"]))
         samples[b] = n if col == ALLPIXEL else max(samples.get(b, 0), n)

@@ -19,7 +19,10 @@ In one process and for each scene:
 
 4. the peers a renderer's user would pick instead, timed until their error
    is within DCM's (:mod:`bench.cost.timing_peers`): uniform spp (full frames,
-   accumulated) and ``adaptive-spp`` on a live oracle of its own.
+   accumulated) and ``adaptive-spp`` on a live oracle of its own;
+5. with ``denoise`` (``--denoise oidn``), both peers again with each image
+   denoised, timed until the denoised image is within DCM's error, the
+   denoiser's time included (``result["denoised"]``, ``timing_denoised.csv``).
 
 ``dcm_s`` is the wall time from binding the sampler to the mark (sampler and
 oracle together; ``oracle_s`` is the oracle's share) plus the reconstruction;
@@ -53,7 +56,7 @@ from oracle.errors import ConfigError
 from oracle.io.cache import cache_paths
 from oracle.io.exr import read_reference
 from oracle.io.files import atomic_write_text, json_default, now_iso, versions
-from oracle.rendering.live import LiveMitsubaOracle, scene_parts, trace_pixels
+from oracle.rendering.live import LiveMitsubaOracle, aux_integrator, scene_parts, trace_pixels
 from oracle.rendering.render import line_buffer, reference_key, spp_passes
 from oracle.rendering.scenes import resolve_quality
 from oracle.stats import derive_seed
@@ -61,13 +64,16 @@ from oracle.stats import derive_seed
 from bench.cost.timing_peers import (
     DEFAULT_PEER,
     DEFAULT_UNIT_SPP,
+    DENOISED_FIELDS,
     PEER_FIELDS,
     adaptive_time_to_reach,
     check_peer,
+    denoised_time_to_reach,
     uniform_time_to_reach,
 )
 from bench.measure.metrics import rel_l1
-from bench.run.registry import SamplerSpec, make_sampler, parse_spec
+from bench.run.denoisers import make_denoiser
+from bench.run.registry import SamplerSpec, make_sampler, parse_denoiser, parse_spec
 from bench.run.sources import output_image
 
 __all__ = ["FIELDS", "TARGET_RATIO", "TARGET_REL_L1", "StopAtMark", "TimingSettings", "run_to_stage", "time_scene",
@@ -184,6 +190,17 @@ def _full_render(mscene, sensor, integrator, spp, *, seed, chunk_spp):
     return (acc / spp).astype(np.float32), time.perf_counter() - t0
 
 
+def _check_denoise(denoise):
+    """``(name, params, text)`` per denoiser, deduplicated; parsed text or tuples already parsed."""
+    if isinstance(denoise, str):
+        denoise = (denoise,)
+    out = {}
+    for item in denoise or ():
+        parsed = parse_denoiser(item if isinstance(item, str) else item[2])
+        out.setdefault(parsed[2], parsed)
+    return tuple(out.values())
+
+
 @dataclasses.dataclass(frozen=True)
 class TimingSettings:
     """How :func:`time_scene` measures, the same for every scene; validated once, when built.
@@ -213,6 +230,11 @@ class TimingSettings:
         The ``adaptive-spp`` spec of the adaptive peer (:func:`~bench.cost.timing_peers.check_peer`).
     peer_unit_spp : int
         Samples of one pass of the adaptive peer.
+    denoise : sequence of str
+        Denoisers, ``NAME[key=value,...]``: both peers are timed again with
+        each one after them (:func:`~bench.cost.timing_peers.denoised_time_to_reach`).
+        Parsed here into ``(name, params, text)`` tuples (an unknown or
+        uninstalled one is refused, listing the valid ones); needs ``peers``.
     progress : bool
         One line per step on stderr.
     """
@@ -227,6 +249,7 @@ class TimingSettings:
     peers: bool = True
     peer: SamplerSpec | str = DEFAULT_PEER
     peer_unit_spp: int = DEFAULT_UNIT_SPP
+    denoise: tuple = ()
     progress: bool = False
 
     def __post_init__(self):
@@ -239,7 +262,10 @@ class TimingSettings:
             raise ConfigError(f"chunk_spp must be at least 4, got {self.chunk_spp}")
         fields = {"spp": spp, "chunk_spp": int(self.chunk_spp), "seed": int(self.seed),
                   "sampler": parse_spec(self.sampler), "peer": check_peer(self.peer),
-                  "work_shape": None if self.work_shape is None else tuple(int(v) for v in self.work_shape)}
+                  "work_shape": None if self.work_shape is None else tuple(int(v) for v in self.work_shape),
+                  "denoise": _check_denoise(self.denoise)}
+        if fields["denoise"] and not self.peers:
+            raise ConfigError("--denoise times the peers denoised; it cannot go with --no-peers")
         for name, value in fields.items():
             object.__setattr__(self, name, value)
 
@@ -334,6 +360,35 @@ def _time_peers(live, settings, full_out, err, say):
     return out
 
 
+def _check_aux(live, settings):
+    """Refuse, before anything is timed, a denoiser whose ``aux`` the scene's integrator cannot give."""
+    needs = [(name, text) for name, params, text in settings.denoise if _aux_of(name, params)]
+    if not needs:
+        return
+    aov, why = aux_integrator(live.integrator)
+    if aov is None:
+        name, text = needs[0]
+        raise ConfigError(f"--denoise {text}: {name} uses albedo and normal images and {why}; use {name} without aux")
+
+
+def _aux_of(name, params):
+    """The auxiliary images the denoiser ``name[params]`` asks for."""
+    return make_denoiser(name, **dict(params)).aux
+
+
+def _time_denoised(live, settings, full_out, err, say):
+    """Both peers again, each image denoised by each of ``settings.denoise``, up to DCM's error."""
+    out = []
+    for den in settings.denoise:
+        say(f"{live.desc.name}: uniform spp and {settings.peer}, denoised by {den[2]}, up to DCM's rel L1 {err:.4f}")
+        out.append({"scene": live.desc.name,
+                    **denoised_time_to_reach(live.mscene, live.sensor, live.integrator, full_out, err, denoiser=den,
+                                             spp=settings.spp, seed=settings.seed, scale=live.scale,
+                                             chunk_spp=settings.chunk_spp, spec=settings.peer,
+                                             unit_spp=settings.peer_unit_spp, lines=live.lines, say=say)})
+    return out
+
+
 def time_scene(scene, settings=None):
     """Time a full render and DCM up to ``settings.stage`` on one scene, with the live oracle.
 
@@ -349,7 +404,14 @@ def time_scene(scene, settings=None):
     result : dict
         Keyed by :data:`FIELDS`. ``reached`` is False when the sampler
         finished without recording ``stage`` (then the times are those of
-        the whole run).
+        the whole run). With ``settings.denoise``, also ``denoised``: one
+        dict per denoiser, keyed by :data:`~bench.cost.timing_peers.DENOISED_FIELDS`.
+
+    Raises
+    ------
+    ConfigError
+        A denoiser asks for albedo and normal the scene's integrator cannot
+        give (refused before anything is timed).
     """
     import mitsuba as mi
 
@@ -361,6 +423,7 @@ def time_scene(scene, settings=None):
 
     load_before = _load()
     live = _live_scene(scene, s)
+    _check_aux(live, s)
     name, (H, W) = live.desc.name, live.shape
     warmup_s = _warm_up(live, s.sampler)
     say(f"{name}: full render {W}x{H} at {s.spp} spp")
@@ -372,6 +435,7 @@ def time_scene(scene, settings=None):
     floor = _floor(scene, s.quality, s.work_shape, s.spp, full_out, live.scale)
     ratio = dcm["dcm_s"] / full_s if full_s > 0 else math.nan
     peer_result = _time_peers(live, s, full_out, err, say)
+    denoised = _time_denoised(live, s, full_out, err, say)
     oracle = live.oracle
     result = {
         "scene": name,
@@ -407,6 +471,8 @@ def time_scene(scene, settings=None):
         "seed": s.seed,
         **peer_result,
     }
+    if s.denoise:
+        result["denoised"] = denoised
     say(f"{name}: full {full_s:.2f} s, DCM {dcm['dcm_s']:.2f} s at {result['evaluated_pct']:.1f}% "
         f"(ratio {ratio:.3f}), rel L1 {err:.4f}")
     return result
@@ -420,10 +486,13 @@ def time_scenes(scenes, settings=None):
 def write_timing(results, out_dir, *, command=None):
     """Write ``timing.json`` (results, machine, versions) and ``timing.csv`` (one row per scene).
 
+    With denoised peers (``result["denoised"]``) also ``timing_denoised.csv``,
+    one row per scene and denoiser (:data:`~bench.cost.timing_peers.DENOISED_FIELDS`).
+
     Returns
     -------
     paths : tuple of Path
-        ``(json_path, csv_path)``.
+        ``(json_path, csv_path)``, then the denoised CSV's path when written.
     """
     out = Path(out_dir)
     doc = {
@@ -441,7 +510,15 @@ def write_timing(results, out_dir, *, command=None):
     for r in results:
         writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
     csv_path = atomic_write_text(out / "timing.csv", buf.getvalue())
-    return json_path, csv_path
+    denoised = [d for r in results for d in r.get("denoised", ())]
+    if not denoised:
+        return json_path, csv_path
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=DENOISED_FIELDS, lineterminator="\n", extrasaction="ignore")
+    writer.writeheader()
+    for d in denoised:
+        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in d.items()})
+    return json_path, csv_path, atomic_write_text(out / "timing_denoised.csv", buf.getvalue())
 
 
 def format_summary(results, *, peers=True):
@@ -465,5 +542,14 @@ def format_summary(results, *, peers=True):
             out.append(f"{'':27}{r['scene']:<10} {r['dcm_s']:8.2f} {u} {r['uniform_spp']:5d} {a} "
                        f"{r['adaptive_mean_spp']:8.1f} {r['adaptive_threshold']:9.4g} ({r['adaptive_tries'] - 1}: "
                        f"{r['adaptive_tries_s']:.2f} s)")
+        denoised = [d for r in results for d in r.get("denoised", ())]
+        if denoised:
+            out.append(f"denoised, denoise time included: {'scene':<10} {'denoiser':<24} {'uniform_s':>10} "
+                       f"{'spp':>5} {'adaptive_s':>11} {'mean spp':>8}")
+            for d in denoised:
+                u = f"{d['uniform_s']:10.2f}" + ("" if d["uniform_reached"] else "+")
+                a = f"{d['adaptive_s']:11.2f}" + ("" if d["adaptive_reached"] else "+")
+                out.append(f"{'':32}{d['scene']:<10} {d['denoiser']:<24} {u} {d['uniform_spp']:5d} {a} "
+                           f"{d['adaptive_mean_spp']:8.1f}")
         out.append("(+: the target was not reached; the time is that of the whole run)")
     return out

@@ -34,14 +34,16 @@ import time
 import numpy as np
 
 from oracle.errors import ConfigError
-from oracle.rendering.live import LiveMitsubaOracle
+from oracle.rendering.live import LiveMitsubaOracle, aux_integrator
 from oracle.stats import derive_seed
 
 from bench.measure.metrics import rel_l1
+from bench.run.denoisers import make_denoiser
 from bench.run.registry import SamplerSpec, make_sampler, parse_spec
 from bench.run.sources import output_image
 
-__all__ = ["DEFAULT_PEER", "PEER_FIELDS", "uniform_time_to_reach", "adaptive_time_to_reach"]
+__all__ = ["DEFAULT_PEER", "PEER_FIELDS", "DENOISED_FIELDS", "uniform_time_to_reach", "adaptive_time_to_reach",
+           "denoised_time_to_reach"]
 
 #: Cycles' defaults in the live oracle's units of 16 spp: 64 spp everywhere first (its automatic
 #: minimum at noise threshold 0.01), a check every 16 samples, threshold 0.05 (0.01 times Cycles' 5).
@@ -53,6 +55,15 @@ PEER_FIELDS = (
     "adaptive_spec", "adaptive_unit_spp", "adaptive_s", "adaptive_reached", "adaptive_rel_l1", "adaptive_samples",
     "adaptive_mean_spp", "adaptive_oracle_s", "adaptive_threshold", "adaptive_tries", "adaptive_tries_s",
     "uniform_cpu_s", "adaptive_cpu_s",
+)
+
+
+#: One row per (scene, denoiser) of ``timing_denoised.csv``: the two peers again, each image denoised.
+DENOISED_FIELDS = (
+    "scene", "denoiser", "target_rel_l1",
+    "uniform_s", "uniform_spp", "uniform_reached", "uniform_rel_l1", "uniform_denoise_s", "uniform_cpu_s",
+    "adaptive_spec", "adaptive_s", "adaptive_reached", "adaptive_rel_l1", "adaptive_samples", "adaptive_mean_spp",
+    "adaptive_denoise_s", "adaptive_threshold", "adaptive_tries", "adaptive_tries_s", "adaptive_cpu_s",
 )
 
 
@@ -79,7 +90,7 @@ def _uniform_passes(spp, chunk_spp):
 
 
 def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, chunk_spp=64,
-                          say=None):
+                          say=None, denoiser=None, aov=None):
     """Wall time of full-frame rendering until its output image is within ``target`` rel L1 of ``full_out``.
 
     Parameters
@@ -96,18 +107,34 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
     scale : int
         Filter-down factor of the output image.
     chunk_spp : int
+    denoiser : Denoiser, optional
+        Denoise the accumulated image after each pass before scoring it. The
+        time of denoising the image that is reported (the one within target,
+        or the last) is counted once; denoising earlier passes to check them
+        is off the clock, like the scoring.
+    aov : mitsuba.Integrator, optional
+        Mitsuba's ``aov`` integrator (:func:`oracle.rendering.live.aux_integrator`),
+        needed when ``denoiser.aux`` asks for albedo and normal: each pass is
+        rendered with it too, at the same seed and spp (the same samples), on
+        the clock.
 
     Returns
     -------
     result : dict
         ``uniform_s`` (rendering time up to the first pass within target, or
-        of all passes), ``uniform_spp``, ``uniform_reached``, ``uniform_rel_l1``.
+        of all passes), ``uniform_spp``, ``uniform_reached``, ``uniform_rel_l1``;
+        with a denoiser also ``uniform_denoise_s`` (part of ``uniform_s``).
     """
     import mitsuba as mi
 
-    acc = None
+    use_aux = denoiser is not None and bool(denoiser.aux)
+    if use_aux and aov is None:
+        raise ConfigError(f"{denoiser.name} uses {' and '.join(denoiser.aux)} images and this scene's integrator "
+                          "gives none")
+    acc = acc_aux = None
     done = 0
     clock = cpu = 0.0
+    den_s = den_cpu = 0.0
     err = math.nan
     for k, n in enumerate(_uniform_passes(spp, chunk_spp)):
         c0 = time.process_time()
@@ -115,21 +142,41 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
         img = np.asarray(mi.render(mscene, sensor=sensor, integrator=integrator, spp=n,
                                    seed=derive_seed(seed, 1 << 21, k)), dtype=np.float64)[..., :3]
         acc = img * n if acc is None else acc + img * n
+        if use_aux:
+            # Same sensor, seed and spp as the colour pass: the albedo and normal of the same samples.
+            a = np.asarray(mi.render(mscene, sensor=sensor, integrator=aov, spp=n,
+                                     seed=derive_seed(seed, 1 << 21, k)), dtype=np.float64)[..., -6:]
+            acc_aux = a * n if acc_aux is None else acc_aux + a * n
         done += n
         work = (acc / done).astype(np.float32)
         clock += time.perf_counter() - t0
         cpu += time.process_time() - c0
+        if denoiser is not None:
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            aux = {}
+            if use_aux:
+                mean = (acc_aux / done).astype(np.float32)
+                aux = {"albedo": np.clip(mean[..., :3], 0.0, 1.0), "normal": np.ascontiguousarray(mean[..., 3:])}
+            work = denoiser.denoise(work, **aux)
+            den_s, den_cpu = time.perf_counter() - t0, time.process_time() - c0
         err = rel_l1(full_out, output_image(work, scale=scale))
         if err <= target:
             break
+    clock += den_s
+    cpu += den_cpu
+    label = "uniform" if denoiser is None else f"uniform+{denoiser.name}"
     if say is not None:
-        say(f"uniform: {done} spp in {clock:.2f} s, rel L1 {err:.4f} (target {target:.4f})")
-    return {"uniform_s": clock, "uniform_cpu_s": cpu, "uniform_spp": done, "uniform_reached": bool(err <= target),
-            "uniform_rel_l1": err}
+        say(f"{label}: {done} spp in {clock:.2f} s, rel L1 {err:.4f} (target {target:.4f})")
+    out = {"uniform_s": clock, "uniform_cpu_s": cpu, "uniform_spp": done, "uniform_reached": bool(err <= target),
+           "uniform_rel_l1": err}
+    if denoiser is not None:
+        out["uniform_denoise_s"] = den_s
+    return out
 
 
 def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, seed, scale, spec=None,
-                           unit_spp=DEFAULT_UNIT_SPP, lines=None, tries=3, say=None):
+                           unit_spp=DEFAULT_UNIT_SPP, lines=None, tries=3, say=None, denoiser=None):
     """Wall time of ``adaptive-spp`` on the live oracle until its output image is within ``target`` of ``full_out``.
 
     Parameters
@@ -141,6 +188,11 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
         Samples of one pass of the live oracle (at most ``spp // 8``, at least 1).
     tries : int
         Most runs, the threshold halved after each run that stopped short of ``target``.
+    denoiser : tuple (name, params), optional
+        Run ``adaptive-spp[...]+name[params]`` (its image denoised at every
+        check; albedo and normal from the live oracle's own samples when its
+        ``aux`` asks). As for :func:`uniform_time_to_reach`, the denoising of
+        the reported image is counted once, the earlier ones are off the clock.
     Other parameters as :func:`uniform_time_to_reach`.
 
     Returns
@@ -150,7 +202,8 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
         target, or to its end), ``adaptive_reached``, ``adaptive_rel_l1``,
         ``adaptive_samples``, ``adaptive_mean_spp``, ``adaptive_oracle_s``,
         ``adaptive_threshold`` (of that run), ``adaptive_tries`` and
-        ``adaptive_tries_s`` (the time of the runs before it).
+        ``adaptive_tries_s`` (the time of the runs before it); with a
+        denoiser also ``adaptive_denoise_s`` (part of ``adaptive_s``).
     """
     # At small spp (tests, ci quality) the pass shrinks so that a few passes still fit under spp.
     unit_spp = max(1, min(int(unit_spp), spp // 8))
@@ -165,8 +218,9 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
     before_s = 0.0
     for k in range(max(1, int(tries))):
         params["threshold"] = threshold
-        result = _adaptive_run(SamplerSpec("adaptive-spp", params), mscene, sensor, integrator, full_out, target,
-                               unit_spp=unit_spp, seed=seed, scale=scale, lines=lines, say=say)
+        den = {} if denoiser is None else {"denoiser": denoiser[0], "denoise_params": denoiser[1]}
+        result = _adaptive_run(SamplerSpec("adaptive-spp", params, **den), mscene, sensor, integrator, full_out,
+                               target, unit_spp=unit_spp, seed=seed, scale=scale, lines=lines, say=say)
         result.update(adaptive_threshold=threshold, adaptive_tries=k + 1, adaptive_tries_s=before_s)
         if result["adaptive_reached"] or result["adaptive_mean_spp"] >= params["max_passes"] * unit_spp:
             break  # reached, or every pixel at its most passes: a lower threshold cannot help
@@ -175,12 +229,53 @@ def adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp,
     return result
 
 
+def denoised_time_to_reach(mscene, sensor, integrator, full_out, target, *, denoiser, spp, seed, scale, chunk_spp=64,
+                           spec=None, unit_spp=DEFAULT_UNIT_SPP, lines=None, say=None):
+    """Both peers, each image denoised by ``denoiser``: the times to reach ``target``, denoising included.
+
+    Parameters
+    ----------
+    denoiser : tuple (name, params, text)
+        As :func:`bench.run.registry.parse_denoiser` returns it.
+    Other parameters as :func:`uniform_time_to_reach` and :func:`adaptive_time_to_reach`.
+
+    Returns
+    -------
+    result : dict
+        Keyed by :data:`DENOISED_FIELDS` but ``scene``.
+
+    Raises
+    ------
+    ConfigError
+        The denoiser asks for albedo and normal and the scene's integrator gives none.
+    """
+    name, params, text = denoiser
+    den = make_denoiser(name, **dict(params))
+    aov = None
+    if den.aux:
+        aov, why = aux_integrator(integrator)
+        if aov is None:
+            raise ConfigError(f"--denoise {text}: {name} uses {' and '.join(den.aux)} images and {why}; "
+                              f"use {name} without aux")
+    common = {"spp": spp, "seed": seed, "scale": scale, "say": say}
+    out = {"denoiser": text, "target_rel_l1": target}
+    out.update(uniform_time_to_reach(mscene, sensor, integrator, full_out, target, chunk_spp=chunk_spp,
+                                     denoiser=den, aov=aov, **common))
+    out.update(adaptive_time_to_reach(mscene, sensor, integrator, full_out, target, spec=spec, unit_spp=unit_spp,
+                                      lines=lines, denoiser=(name, params), **common))
+    return {k: out.get(k, math.nan) for k in DENOISED_FIELDS if k != "scene"}
+
+
 def _adaptive_run(spec, mscene, sensor, integrator, full_out, target, *, unit_spp, seed, scale, lines, say):
-    oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, spp=unit_spp, seed=seed + 7919,
-                               lines=lines, ids=False)
     smp = make_sampler(spec)
+    aux = bool(getattr(getattr(smp, "denoiser", None), "aux", ()))
+    # Only a denoiser that asks for albedo and normal has the oracle record them (they cost primary rays).
+    extra = {"aux": True} if aux else {}
+    oracle = LiveMitsubaOracle(mscene, sensor=sensor, integrator=integrator, spp=unit_spp, seed=seed + 7919,
+                               lines=lines, ids=False, **extra)
     H, W = oracle.shape
     clock = cpu = 0.0
+    den_s = 0.0
     c0 = time.process_time()
     t0 = time.perf_counter()
     smp.bind(oracle, seed=seed)
@@ -191,14 +286,20 @@ def _adaptive_run(spec, mscene, sensor, integrator, full_out, target, *, unit_sp
         work = smp.reconstruct()
         clock += time.perf_counter() - t0
         cpu += time.process_time() - c0
+        if spec.denoiser is not None:
+            # Denoising to check is off the clock; that of the image reported is added back below.
+            den_s = float(smp.denoise_s)
+            clock -= den_s
         err = rel_l1(full_out, output_image(work, scale=scale))
         if err <= target or oracle.n_samples == before:
             break
         c0 = time.process_time()
         t0 = time.perf_counter()
+    clock += den_s
     if say is not None:
         say(f"{spec}: {clock:.2f} s, {oracle.n_samples / (H * W):.1f} spp on average, rel L1 {err:.4f} "
             f"(target {target:.4f})")
     return {"adaptive_spec": str(spec), "adaptive_unit_spp": unit_spp, "adaptive_s": clock, "adaptive_cpu_s": cpu,
             "adaptive_reached": bool(err <= target), "adaptive_rel_l1": err, "adaptive_samples": int(oracle.n_samples),
-            "adaptive_mean_spp": oracle.n_samples / (H * W), "adaptive_oracle_s": oracle.time_s}
+            "adaptive_mean_spp": oracle.n_samples / (H * W), "adaptive_oracle_s": oracle.time_s,
+            **({"adaptive_denoise_s": den_s} if spec.denoiser is not None else {})}

@@ -600,6 +600,7 @@ def describe_registry():
             out.append(f"  {name:<14} {summary}")
             if params:
                 out.append(f"  {'':<14} {params}")
-    out.append("Spec syntax: SAMPLER[key=value,...], then optionally +RECONSTRUCTOR[...], then +DENOISER[...]")
+    out.append("Spec syntax: NAME, NAME[key=value,...], NAME[...]+RECONSTRUCTOR[key=value,...], and after either "
+               "+DENOISER[key=value,...]")
     out.append("  e.g. dcm   dcm[tc=0.1]   stratified+fsr   random+linear   dcm+oidn   stratified+fsr+nlmeans")
     return out
