@@ -5,7 +5,7 @@ Columns (:data:`COLUMNS`, a stable contract):
 =================  ===========================================================
 scene              scene label (built-in name, or the file's stem)
 sampler            canonical spec text (``str(SamplerSpec)``), e.g. ``dcm[tc=0.1]``
-params             JSON of the spec's parameters; reconstructor ones under
+params             JSON of the spec's parameters; reconstructor and denoiser ones under
                    ``"+NAME"``
 seed               sampler seed
 checkpoint_pct     requested percentage of work pixels
@@ -18,7 +18,9 @@ rel_l1_work,       the relative norms on the work image itself
 rel_l2_work
 sampler_s          sampler time from bind to this checkpoint, oracle time
                    excluded (cumulative)
-reconstruct_s      time of this checkpoint's ``reconstruct()`` alone
+reconstruct_s      time of this checkpoint's ``reconstruct()`` alone; for a
+                   ``+denoiser`` spec the denoising included (the notes give
+                   its share)
 oracle_s           time inside ``oracle.evaluate`` (cumulative)
 wall_s             wall time of the run up to this row, scoring included
 stage              the sampler's ``stage`` attribute, if it has one
