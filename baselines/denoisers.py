@@ -37,7 +37,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from oracle.params import Param, choice, flag, integer, number
+from oracle.params import Check, Param, choice, flag, integer, number
 from oracle.protocol import Denoiser, SamplerError
 
 from .hdr import fit_log_tonemap
@@ -83,13 +83,16 @@ class OIDNDenoiser(Denoiser):
 
     name = "oidn"
     params = {
-        "aux": Param("none", choice(*_AUX)),
+        # In a spec, aux=none reads as None (the spec parser's none), so None means 'none' too.
+        "aux": Param("none", Check(lambda v: v is None or v in _AUX, "one of " + ", ".join(map(repr, _AUX)))),
         "quality": Param("high", choice("high", "balanced", "fast")),
         "cleanaux": Param(False, flag()),
     }
 
     def __init__(self, **params):
         super().__init__(**params)
+        if self.config["aux"] is None:
+            self.config["aux"] = "none"
         self.aux = _AUX[self.config["aux"]]
         if self.config["cleanaux"] and not self.aux:
             raise SamplerError("oidn: cleanaux=true needs aux=albedo or aux=albedo+normal")

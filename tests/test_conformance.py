@@ -219,7 +219,8 @@ def _declared(group_names, loader):
 
 
 _PARAMS = (_declared(registry.sampler_names, lambda n: registry._load(registry.SAMPLER_GROUP, n))
-           + _declared(registry.reconstructor_names, lambda n: registry._load(registry.RECONSTRUCTOR_GROUP, n)))
+           + _declared(registry.reconstructor_names, lambda n: registry._load(registry.RECONSTRUCTOR_GROUP, n))
+           + _declared(registry.denoiser_names, registry.denoiser_class))
 
 
 @pytest.mark.parametrize("name, key, declared", _PARAMS, ids=[f"{n}.{k}" for n, k, _ in _PARAMS])
@@ -229,8 +230,8 @@ def test_every_parameter_declares_a_check_and_a_bad_value_is_refused_by_the_spec
 
     assert isinstance(declared, Param) and declared.check is not None, f"{name}.{key} declares no check"
     assert declared.check.accepts(declared.default), f"{name}.{key}: the default fails its own check"
-    is_recon = name in registry.reconstructor_names()
-    spec = (lambda v: f"random+{name}[{key}={v}]") if is_recon else (lambda v: f"{name}[{key}={v}]")
+    is_stage = name in registry.reconstructor_names() or name in registry.denoiser_names()
+    spec = (lambda v: f"random+{name}[{key}={v}]") if is_stage else (lambda v: f"{name}[{key}={v}]")
     bad = ["notavalue"]
     if declared.check.refused is not None:
         bad.append(declared.check.refused)
