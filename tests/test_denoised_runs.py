@@ -113,15 +113,21 @@ def test_equal_cost_denoise_adds_allpixel_and_every_contestant_denoised(denoised
     assert len(read_results(out)) == len(rows)
 
 
+def _source(name):
+    """The row the denoised row ``name`` denoises: ``allpixel[c=2]+oidn`` -> ``allpixel[c=2]``."""
+    if allpixel_column(name):
+        return name.split("]+")[0] + "]"
+    s = registry.parse_spec(name)
+    return str(registry.SamplerSpec(s.sampler, s.params, s.reconstructor, s.recon_params))
+
+
 def test_equal_cost_denoised_rows_spend_what_their_source_spends(denoised_run):
     _, _, rows, _ = denoised_run
     by = {(r["sampler"], r["checkpoint_pct"]): r for r in rows}
     for (name, pct), r in by.items():
         if not is_denoised(name):
             continue
-        source = (name.split("]+")[0] + "]") if allpixel_column(name) else str(registry.SamplerSpec(
-            *(lambda s: (s.sampler, s.params, s.reconstructor, s.recon_params))(registry.parse_spec(name))))
-        s = by[(source, pct)]
+        s = by[(_source(name), pct)]
         assert (r["n_samples"], r["n_evaluated"], r["oracle_s"]) == (s["n_samples"], s["n_evaluated"], s["oracle_s"])
         assert "reconstruct_s includes" in r["notes"] and r["reconstruct_s"] > 0
 
@@ -232,3 +238,50 @@ def test_timing_times_both_peers_denoised_with_the_denoise_time_included(tmp_pat
         rows = list(csv.DictReader(fh))
     assert [x["denoiser"] for x in rows] == ["nlmeans", "oidn[aux=albedo+normal]"]
     assert tuple(rows[0]) == DENOISED_FIELDS
+
+
+# -- real renders: a scene whose integrator gives no albedo or normal ------------------------------------------
+def _xml(tmp_path, integrator, name):
+    p = tmp_path / name
+    p.write_text(
+        "<scene version='3.0.0'><sensor type='perspective'><transform name='to_world'><lookat origin='0, 0, -6' "
+        "target='0, 0, 0' up='0, 1, 0'/></transform><film type='hdrfilm'><integer name='width' value='30'/>"
+        "<integer name='height' value='30'/><rfilter type='box'/></film></sensor>" + integrator +
+        "<emitter type='constant'><rgb name='radiance' value='1, 1, 1'/></emitter>"
+        "<shape type='sphere'><float name='radius' value='1.5'/><bsdf type='diffuse'>"
+        "<rgb name='reflectance' value='0.2, 0.4, 0.6'/></bsdf></shape></scene>")
+    return p
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("integrator, has_aux", [("path", True), ("ptracer", False)])
+def test_equal_cost_on_rendered_stacks_denoises_with_aux_only_where_the_render_has_it(tmp_path, integrator, has_aux):
+    from oracle.rendering.stack import render_stack
+
+    path = _xml(tmp_path, f"<integrator type='{integrator}'/>", f"{integrator}.xml")
+    stack = render_stack(str(path), quality="ci", work_shape=(30, 30), passes=2, spp_per_pass=4, reference_spp=8,
+                         cache_dir=tmp_path / "refs", progress=False)
+    assert stack.has_aux == has_aux
+
+    def run(den, out):
+        return equal_cost.run_equal_cost(stack, tmp_path / out, scene="s", samplers=["uniform-spp"], budgets=[1, 2],
+                                         scale=1, denoise=[den])
+
+    if not has_aux:
+        with pytest.raises(ValueError, match=r"oidn uses albedo images and this stack has none \(none: .*cannot "
+                                             r"wrap"):
+            run("oidn[aux=albedo]", "refused")
+        assert not (tmp_path / "refused" / "results.csv").exists()
+    rows = run("oidn[aux=albedo+normal]" if has_aux else "oidn", "ok")
+    assert all(r["status"] == "ok" for r in rows)
+    den = [r for r in rows if r["sampler"].startswith("allpixel[c=2]+oidn")]
+    assert len(den) == 1 and np.isfinite(den[0]["rel_l1"])
+
+
+@pytest.mark.slow
+def test_timing_refuses_aux_on_a_scene_without_aovs_before_timing_anything(tmp_path, capsys):
+    path = _xml(tmp_path, "<integrator type='ptracer'/>", "pt.xml")
+    line = _one_line_error(capsys, ["timing", "--scene", str(path), "--quality", "ci", "--spp", "4",
+                                    "--denoise", "oidn[aux=albedo+normal]", "-o", str(tmp_path / "t")])
+    assert "oidn uses albedo and normal images and Mitsuba's aov integrator cannot wrap" in line
+    assert not (tmp_path / "t").exists()
