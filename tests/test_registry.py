@@ -252,3 +252,23 @@ def test_a_stack_without_aux_refuses_an_aux_denoiser_at_bind():
         registry.make_sampler("uniform-spp+oidn[aux=albedo+normal]").bind(o, seed=0)
     assert o.n_samples == 0
     registry.make_sampler("uniform-spp+oidn").bind(NoisyStackOracle(bare), seed=0)  # colour only is fine
+
+
+@pytest.mark.parametrize("spec", ["uniform-spp+linear", "adaptive-spp[min_passes=3,threshold=0]+linear",
+                                  "uniform-spp+linear+nlmeans"])
+def test_a_composed_renderer_sampler_spends_passes_after_one_pass_everywhere(spec):
+    # The composition used to call itself finished once every pixel had one pass (the base class's rule),
+    # so a stepping driver (equal-cost) stopped uniform-spp+linear at 1 of K passes.
+    from oracle.noisy import NoisyStackOracle
+
+    bare = spec.split("+")[0]
+    spent = {}
+    for s_text in (spec, bare):
+        o = NoisyStackOracle(_aux_stack())
+        s = registry.make_sampler(s_text).bind(o, seed=0)
+        for _ in range(100):
+            if s.finished:
+                break
+            s.step(o.n_pixels // 4)
+        spent[s_text] = (o.n_samples, s.finished)
+    assert spent[spec] == spent[bare] and spent[bare][0] > 2 * o.n_pixels * o.spp_per_pass

@@ -474,7 +474,14 @@ class ComposedSampler(Sampler):
         self.notes = self.inner.notes
         self.stage_marks = self.inner.stage_marks
 
-    def _step(self, max_evals):
+    def step(self, max_evals):
+        # The inner sampler says when it is finished: uniform-spp and adaptive-spp go on spending passes after
+        # every pixel has one, which the base class would call finished (a pixel sampler finishes the same way).
+        spent = self.inner.step(max_evals)
+        self.finished = self.inner.finished
+        return spent
+
+    def _step(self, max_evals):  # pragma: no cover - step() above drives the inner sampler
         self.inner.step(max_evals)
         self.finished = self.inner.finished
 
