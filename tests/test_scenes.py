@@ -10,9 +10,9 @@ from oracle.rendering.scenes import (
     SCENES,
     Camera,
     build_scene,
-    load_xml,
     scene_info,
 )
+from oracle.rendering.xml_scene import load_xml
 
 CBOX = Path(__file__).resolve().parents[2] / "shared" / "data" / "mitsuba-data" / "scenes" / "cbox" / "cbox.xml"
 
