@@ -30,7 +30,7 @@ __all__ = [
 ]
 
 # Version 2: passes carry first-hit albedo and shading normal. Part of the stack cache key
-# (bench.cost.equal_cost.stack_key), so a cached version-1 stack is rendered again, not read as one
+# (bench.run.stacks.stack_key), so a cached version-1 stack is rendered again, not read as one
 # without them; read_stack still reads version-1 files (colour only).
 STACK_VERSION = 2
 _FORMAT = f"dcm-bench noisy stack {STACK_VERSION}"

@@ -104,15 +104,23 @@ def test_a_converged_image_is_refused_in_one_line(stack):
     assert "converged oracle: one pass per pixel, nothing to adapt" in a.notes
 
 
-@pytest.mark.parametrize("spec", ["uniform-spp", "uniform-spp+linear"])
-def test_run_refuses_it_before_any_work_with_exit_2(tmp_path, capsys, spec):
+@pytest.mark.parametrize("spec", ["uniform-spp", "uniform-spp+linear", "uniform-spp+oidn", "adaptive-spp+nlmeans",
+                                  "adaptive-spp+oidn[aux=albedo+normal]"])
+def test_run_refuses_it_on_an_exr_before_any_work_with_exit_2(tmp_path, capsys, spec):
     exr = write_exr(tmp_path / "photo.exr", tiny_reference())
     out = tmp_path / "o"
     assert cli.main(["run", "--scene", str(exr), "--sampler", "random", "--sampler", spec, "--checkpoints", "5",
                      "-o", str(out), "--no-report"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "needs a renderer's independent passes" in err[0], err
+    assert len(err) == 1 and "spends a renderer's independent passes" in err[0] and "photo" in err[0], err
     assert not out.exists()
+
+
+def test_run_keeps_plain_adaptive_spp_on_an_exr(tmp_path):
+    # Without a denoiser adaptive-spp stays the pixel sampler it was in run: every pixel once, on the reference.
+    exr = write_exr(tmp_path / "photo.exr", tiny_reference())
+    assert cli.main(["run", "--scene", str(exr), "--sampler", "adaptive-spp", "--checkpoints", "5,100",
+                     "-o", str(tmp_path / "o"), "--no-report"]) == 0
 
 
 @pytest.mark.slow

@@ -41,7 +41,9 @@ rows follow :data:`bench.store.results.COLUMNS` with these meanings:
   of producing the image.
 
 Stacks of built-in scenes are rendered once and cached beside the reference
-cache (``oracle.io.cache.cache_dir() / "stacks"``).
+cache (``oracle.io.cache.cache_dir() / "stacks"``) by
+:func:`bench.run.stacks.get_stack` (``get_stack`` and ``stack_key`` are
+re-exported here).
 """
 
 from __future__ import annotations
@@ -59,22 +61,19 @@ from oracle.errors import ConfigError
 from oracle.io.files import (
     atomic_save_npz,
     atomic_write_text,
-    file_lock,
     json_default,
     now_iso,
     versions,
 )
-from oracle.io.cache import cache_dir as default_cache_dir
-from oracle.io.cache import cache_paths
-from oracle.noisy import STACK_VERSION, NoisyStack, NoisyStackOracle, read_stack, write_stack
-from oracle.rendering.render import get_reference, reference_key
+from oracle.noisy import NoisyStack, NoisyStackOracle
+from oracle.rendering.render import get_reference
 from oracle.rendering.scenes import resolve_quality
-from oracle.rendering.stack import render_stack
 
 from bench.cost.equal_cost_table import ALLPIXEL, PEERS, allpixel_column, is_denoised, write_tables
 from bench.measure.metrics import HIGHER_IS_BETTER, compute_metrics, rel_l1, rel_l2
 from bench.run import registry
 from bench.run.sources import DEFAULT_SCALE, output_image, reference_floor
+from bench.run.stacks import get_stack, stack_key
 from bench.show import plots
 from bench.show.report import write_report
 from bench.store import rundir
@@ -122,69 +121,6 @@ def allpixel_levels(passes):
     if out[-1] != K:
         out.append(K)
     return out
-
-
-# -- the stack cache ---------------------------------------------------------------------------------------------
-def stack_key(scene, *, quality="default", passes=8, spp_per_pass=4, reference_spp=None, seed=0):
-    """Cache key of a built-in scene's noisy stack: the reference's key plus the passes' settings.
-
-    ``stack_version`` (:data:`oracle.noisy.STACK_VERSION`) changes whenever
-    what a stack holds changes (version 2: albedo and normal per pass), so a
-    stack cached by an older version is rendered again instead of served.
-    """
-    key = reference_key(scene, quality=quality, spp=reference_spp, seed=seed)
-    key.update(kind="noisy stack", passes=int(passes), spp_per_pass=int(spp_per_pass), stack_version=STACK_VERSION)
-    return key
-
-
-def get_stack(scene, *, quality="default", passes=8, spp_per_pass=4, reference_spp=None, seed=0, cache_dir=None,
-              progress=True):
-    """The noisy stack of a scene from the cache, rendering it only if absent.
-
-    Parameters
-    ----------
-    scene : str or Path
-        Built-in scene name or Mitsuba XML file.
-    quality : {'ci', 'default', 'paper'}
-    passes : int
-        K, independent passes.
-    spp_per_pass : int
-        n, samples per pixel of each pass.
-    reference_spp : int, optional
-        Samples per pixel of the converged reference; default the quality
-        preset's, so the reference cache is reused.
-    seed : int
-    cache_dir : str or Path, optional
-        Default ``oracle.io.cache.cache_dir() / "stacks"``.
-    progress : bool
-
-    Returns
-    -------
-    stack : NoisyStack
-    path : Path
-        The cached stack file.
-    """
-    for name, v in (("passes", passes), ("spp_per_pass", spp_per_pass)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ConfigError(f"{name} must be a positive integer, got {v!r}")
-    if reference_spp is None:
-        reference_spp = resolve_quality(quality)["spp"]
-    key = stack_key(scene, quality=quality, passes=passes, spp_per_pass=spp_per_pass,
-                    reference_spp=reference_spp, seed=seed)
-    root = Path(cache_dir) if cache_dir is not None else default_cache_dir() / "stacks"
-    exr_path, json_path = cache_paths(key, cache_dir=root)
-    if exr_path.is_file():
-        return read_stack(exr_path), exr_path
-    root.mkdir(parents=True, exist_ok=True)
-    with file_lock(exr_path.with_name(exr_path.name + ".lock")):
-        if exr_path.is_file():  # another process rendered it while we waited
-            return read_stack(exr_path), exr_path
-        stack = render_stack(scene, quality=quality, passes=int(passes), spp_per_pass=int(spp_per_pass),
-                             reference_spp=int(reference_spp), seed=seed, progress=progress)
-        stack.meta.setdefault("quality", quality)
-        atomic_write_text(json_path, json.dumps(key, indent=2, sort_keys=True, default=str) + "\n")
-        write_stack(exr_path, stack)
-    return read_stack(exr_path), exr_path
 
 
 # -- validation ---------------------------------------------------------------------------------------------------

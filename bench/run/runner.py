@@ -33,11 +33,13 @@ from oracle.io.files import (
     now_iso,
     versions,
 )
+from oracle.noisy import read_stack
 
 from bench.run.cluster import connect, run_on_cluster, write_files
 from bench.run.config import parse_checkpoints, parse_seeds
-from bench.run.registry import base_sampler, make_sampler, parse_specs
+from bench.run.registry import make_sampler, parse_specs
 from bench.run.single import run_one
+from bench.run.stacks import is_spp_peer, run_stack
 from bench.store.layout import RunLayout
 from bench.run.sources import SceneSource, load_reference, output_image, reference_floor, scale_of, scene_source
 from bench.store.results import (
@@ -117,6 +119,7 @@ class RunSummary:
 
 
 _WORKER_REFS: dict = {}
+_WORKER_STACKS: dict = {}
 
 
 def _worker_reference(source):
@@ -129,11 +132,20 @@ def _worker_reference(source):
     return _WORKER_REFS[key]
 
 
+def _worker_stack(path):
+    if path is None:
+        return None
+    if path not in _WORKER_STACKS:
+        _WORKER_STACKS.clear()
+        _WORKER_STACKS[path] = read_stack(path)
+    return _WORKER_STACKS[path]
+
+
 def _run_task(task):
-    source, spec, seed, checkpoints, root = task
+    source, spec, seed, checkpoints, root, stack_path = task
     ref, ref_out, scale = _worker_reference(source)
     return run_one(ref, spec, seed, checkpoints, scene=source.label, quality=source.quality,
-                   layout=RunLayout(root), reference_out=ref_out, scale=scale)
+                   layout=RunLayout(root), reference_out=ref_out, scale=scale, stack=_worker_stack(stack_path))
 
 
 def _first_missing(path):
@@ -195,22 +207,40 @@ def _check_scorable(label, work_shape, out_shape, scale):
     raise SceneError(f"scene {label!r}: its {h}x{w} image is too small to score; the metrics need at least {need}")
 
 
-def _refuse_renderer_peers(specs):
-    """Refuse, before any work, a spec that needs a renderer's passes: ``uniform-spp``, or a denoiser's ``aux``.
+def _refuse_renderer_peers(specs, sources, *, cluster=False):
+    """Refuse, before any work, what a run cannot give a spec: passes on a scene without a renderer, or ``aux``.
 
-    ``run`` scores every sampler on a converged reference (a rendered scene's, a photograph, a user's EXR),
-    which has one value per pixel and no passes to spend.
+    A spp peer (:func:`bench.run.stacks.is_spp_peer`: ``uniform-spp``,
+    ``adaptive-spp+DENOISER``) spends a rendered scene's independent passes;
+    a photograph, a user's EXR or an in-memory reference has no renderer. A
+    pixel sampler is scored on the converged reference, which has no albedo
+    or normal for a denoiser's ``aux``.
     """
+    peers = [spec for spec in specs if is_spp_peer(spec)]
     for spec in specs:
+        if spec in peers:
+            continue
         sampler = make_sampler(spec)
-        if getattr(base_sampler(sampler), "needs_renderer", False):
-            raise ConfigError(f"sampler {spec.text!r} needs a renderer's independent passes, and dcm-bench run "
-                              "scores on converged references (a photograph or a user's EXR has no renderer at "
-                              "all); run it with dcm-bench equal-cost, on a noisy stack")
         if getattr(getattr(sampler, "denoiser", None), "aux", ()):
             raise ConfigError(f"sampler {spec.text!r}: {spec.denoiser} uses {' and '.join(sampler.denoiser.aux)} "
-                              "images from a renderer's passes, and dcm-bench run scores on converged references, "
-                              "which have none; use aux=none here, or dcm-bench equal-cost on a noisy stack")
+                              "images from a renderer's passes, and dcm-bench run scores pixel samplers on converged "
+                              "references, which have none; use aux=none here (uniform-spp and adaptive-spp+DENOISER "
+                              "get them from their passes)")
+    if not peers:
+        return
+    what = {"exr": "a reference EXR (a photograph or a user's image)", "object": "an in-memory reference"}
+    for src in sources:
+        if src.kind in what:
+            raise ConfigError(f"sampler {peers[0].text!r} spends a renderer's independent passes, and scene "
+                              f"{src.label!r} is {what[src.kind]} with no renderer; run it on a built-in or .xml "
+                              "scene, or drop it")
+        extra = sorted(set(dict(src.options)) - {"work_shape"})
+        if extra:
+            raise ConfigError(f"sampler {peers[0].text!r}: its passes are rendered without "
+                              f"--{' and --'.join(extra)} (scene {src.label!r}); drop them or the peer")
+    if cluster:
+        raise ConfigError(f"sampler {peers[0].text!r}: spp peers run locally (their stack is not sent to a "
+                          "cluster); drop --scheduler or the peer")
 
 
 def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="default", jobs=1, resume=False,
@@ -220,6 +250,15 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     Everything is validated before any work starts: scene names and files,
     sampler specs, checkpoints, seeds, the output directory and the
     references' radiance.
+
+    Spp peers (:func:`bench.run.stacks.is_spp_peer`: ``uniform-spp``,
+    ``adaptive-spp+DENOISER``, any ``+denoiser`` on them) spend a noisy
+    stack of the scene, rendered with seeds independent of the reference's
+    and cached (:func:`bench.run.stacks.run_stack`); at checkpoint p % they
+    have spent p % of the reference's samples and are scored against the
+    reference as the pixel samplers are. On a reference EXR or an in-memory
+    reference (no renderer), on a cluster, or with ``--define``/``--sensor``
+    they are refused before any work.
 
     Parameters
     ----------
@@ -263,7 +302,6 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
     specs = parse_specs(samplers)  # SamplerSpec objects pass through; text is parsed here, once
-    _refuse_renderer_peers(specs)
     if isinstance(scenes, (str, Path, Reference)) or (
         isinstance(scenes, tuple) and len(scenes) == 2 and isinstance(scenes[1], Reference)
     ):
@@ -275,6 +313,7 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
     dupes = sorted({x for x in labels if labels.count(x) > 1})
     if dupes:
         raise ConfigError(f"scenes: two scenes share the label(s) {', '.join(dupes)}; rename a file")
+    _refuse_renderer_peers(specs, sources, cluster=scheduler is not None or scheduler_file is not None)
     layout = RunLayout(out_dir)
     created = _first_missing(layout.root)
     client, own_client = None, False
@@ -326,6 +365,29 @@ def _run_matrix(layout, sources, settings, client):
         layout.scene_dir(src.label).mkdir(parents=True, exist_ok=True)
         atomic_save_npz(layout.reference_npz(src.label), out=ref_out, work_shape=np.array(ref.shape))
 
+    # The spp peers' independent passes (cached like references), and a denoiser's aux checked against them,
+    # before any run.
+    stacks = {}
+    peers = {spec for spec in specs if is_spp_peer(spec)}
+    if peers:
+        for label, (src, ref, *_rest) in loaded.items():
+            stack, stack_path = run_stack(src, ref, checkpoints, progress=show)
+            for spec in peers:
+                den = getattr(make_sampler(spec), "denoiser", None)
+                if getattr(den, "aux", ()) and not stack.has_aux:
+                    raise ConfigError(f"sampler {spec.text!r}: {spec.denoiser} uses {' and '.join(den.aux)}, and "
+                                      f"scene {label!r}'s passes have none ({stack.meta.get('aux', '')}); "
+                                      "use aux=none")
+            stacks[label] = (stack, stack_path)
+
+    def stack_entry(label):
+        if label not in stacks:
+            return {}
+        stack, stack_path = stacks[label]
+        return {"stack": {"path": str(stack_path), "passes": stack.n_passes, "spp_per_pass": stack.spp_per_pass,
+                          "reference_spp": int(stack.meta["reference_spp"]),
+                          "pass_tag": stack.meta.get("pass_tag"), "aux": stack.meta.get("aux")}}
+
     def add_refs(current):
         for label, (src, ref, path, ref_out, scale, floor) in loaded.items():
             current[label] = {
@@ -338,6 +400,7 @@ def _run_matrix(layout, sources, settings, client):
                 "scale": scale,
                 "meta": ref.meta,
                 "floor": floor,
+                **stack_entry(label),
             }
         return current
 
@@ -418,7 +481,8 @@ def _run_matrix(layout, sources, settings, client):
                     bar.set_postfix_str(f"{what} {pct:g}%")
 
                 rows = run_one(ref, spec, seed, checkpoints, scene=label, quality=src.quality, layout=layout,
-                               reference_out=ref_out, scale=scale, on_checkpoint=tick)
+                               reference_out=ref_out, scale=scale, on_checkpoint=tick,
+                               stack=stacks[label][0] if spec in peers else None)
                 record(label, spec, seed, rows)
         else:
             # Workers reload the reference from its file (the cache) rather than receive pickled arrays;
@@ -430,7 +494,8 @@ def _run_matrix(layout, sources, settings, client):
             n_workers = min(settings.jobs, len(tasks))
             with concurrent.futures.ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as pool:
                 futures = {
-                    pool.submit(_run_task, (worker_src[label], spec, seed, checkpoints, str(layout.root))):
+                    pool.submit(_run_task, (worker_src[label], spec, seed, checkpoints, str(layout.root),
+                                            str(stacks[label][1]) if spec in peers else None)):
                         (label, spec, seed)
                     for label, spec, seed in tasks
                 }

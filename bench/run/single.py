@@ -16,6 +16,7 @@ import numpy as np
 
 from oracle.core import PixelOracle
 from oracle.io.files import atomic_save_npz, atomic_write_text
+from oracle.noisy import NoisyStackOracle
 
 from bench.measure.metrics import compute_metrics, rel_l1, rel_l2
 from bench.run import registry
@@ -51,8 +52,26 @@ def _stage_of(sampler):
     return ""
 
 
+def _spend_samples(sampler, oracle, target):
+    """Step a spp peer until it has spent ``target`` samples (the oracle's ``sample_budget``) or stops."""
+    oracle.sample_budget = int(target)
+    n = max(1, int(oracle.spp_per_pass))
+    idle = 0
+    while not sampler.finished:
+        k = (target - oracle.n_samples) // n  # pixel-passes still affordable
+        if k <= 0:
+            break
+        before = oracle.n_samples
+        if sampler.step(k) == 0 and oracle.n_samples == before:
+            idle += 1
+            if idle >= 8:
+                break
+        else:
+            idle = 0
+
+
 def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=None, reference_out=None, scale=None,
-            on_checkpoint=None):
+            on_checkpoint=None, stack=None):
     """Run one sampler spec on one reference and score it at every checkpoint.
 
     Parameters
@@ -77,6 +96,10 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
         Filter-down factor; default the reference's ``meta["scale"]`` (3).
     on_checkpoint : callable, optional
         Called with each checkpoint percentage once it is scored (progress display).
+    stack : NoisyStack, optional
+        For a spp peer (:func:`bench.run.stacks.is_spp_peer`): the independent
+        passes it spends (:func:`bench.run.stacks.run_stack`), instead of the
+        reference's pixels.
 
     Returns
     -------
@@ -93,6 +116,16 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
     converged reference, which has no albedo or normal: a denoiser whose
     ``aux`` asks for them fails at bind, before any pixel is evaluated
     (``dcm-bench run`` refuses such a spec before any work).
+
+    A spp peer (``uniform-spp``, ``adaptive-spp+oidn``, given a ``stack``)
+    runs on a :class:`~oracle.noisy.NoisyStackOracle` of that stack: at
+    checkpoint p % its oracle's ``sample_budget`` is p % of the reference's
+    samples (``p / 100 * reference_spp * H * W``) and it steps until that is
+    spent. It is scored as a pixel sampler is, against the converged
+    reference. Its ``evaluated_pct`` is the share of the reference's samples
+    spent (for a pixel sampler the two are equal: p % of the pixels at the
+    reference's spp); ``n_evaluated`` stays the distinct pixels it reached,
+    ``n_samples`` the samples it spent.
     """
     scale = scale_of(reference) if scale is None else int(scale)
     if reference_out is None:
@@ -110,7 +143,12 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
         spec = registry.parse_spec(spec)  # a SamplerSpec is returned as it is
         spec_text = str(spec)
         base.update(sampler=spec_text, params=_params_json(spec))
-        oracle = PixelOracle(reference)
+        if stack is None:
+            oracle = PixelOracle(reference)
+            full_samples = None
+        else:
+            oracle = NoisyStackOracle(stack)
+            full_samples = int(stack.meta["reference_spp"]) * n_pix
         sampler = registry.make_sampler(spec)
         sampler.bind(oracle, seed=int(seed))
         sampler_s += time.perf_counter() - t_start - oracle.time_s
@@ -118,11 +156,14 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
         for pct in checkpoints:
             target = n_pix if pct >= 100 else min(n_pix, max(1, int(round(pct / 100 * n_pix))))
             o0, t0 = oracle.time_s, time.perf_counter()
-            sampler.run_to(target)
+            if full_samples is None:
+                sampler.run_to(target)
+            else:
+                _spend_samples(sampler, oracle, int(round(pct / 100 * full_samples)))
             d_oracle = oracle.time_s - o0
             sampler_s += time.perf_counter() - t0 - d_oracle
             oracle_s += d_oracle
-            if pct >= 100 and not sampler.finished:
+            if pct >= 100 and full_samples is None and not sampler.finished:
                 raise RuntimeError(
                     f"{spec_text} stopped at {oracle.n_evaluated} of {n_pix} pixels without finishing "
                     "(the 100% checkpoint requires a finished sampler)"
@@ -138,9 +179,18 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
             out = output_image(work, scale=scale)
             row = dict(base)
             row.update(compute_metrics(reference_out, out))
+            if full_samples is None:
+                evaluated_pct, notes = 100.0 * oracle.n_evaluated / n_pix, _notes_of(sampler)
+            else:
+                evaluated_pct = 100.0 * oracle.n_samples / full_samples
+                notes = "; ".join(filter(None, [
+                    _notes_of(sampler),
+                    f"spp peer: {evaluated_pct:.4g}% of the reference's samples in passes of {stack.spp_per_pass} "
+                    f"spp of {stack.n_passes} independent passes, {100.0 * oracle.n_evaluated / n_pix:.4g}% of "
+                    "the pixels reached"]))
             row.update(
                 checkpoint_pct=pct,
-                evaluated_pct=100.0 * oracle.n_evaluated / n_pix,
+                evaluated_pct=evaluated_pct,
                 n_evaluated=oracle.n_evaluated,
                 n_requests=oracle.n_requests,
                 n_samples=oracle.n_samples,
@@ -150,7 +200,7 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
                 reconstruct_s=reconstruct_s,
                 oracle_s=oracle_s,
                 stage=_stage_of(sampler),
-                notes=_notes_of(sampler),
+                notes=notes,
                 status="ok",
             )
             if layout is not None:

@@ -62,9 +62,10 @@ __all__ = [
     "picture_figures",
 ]
 
-# The paper's x-axis is the pixel percentage (Section 3.3); samples and seconds compare oracles of different cost.
+# The paper's x-axis is the pixel percentage (Section 3.3), which is the share of a full render's samples a pixel
+# sampler spends, and so the axis of the spp peers too; samples and seconds compare oracles of different cost.
 X_AXES = {
-    "evaluated_pct": "pixels evaluated (%)",
+    "evaluated_pct": "share of a full render's samples, % (= pixels evaluated, for pixel samplers)",
     "n_samples": "samples",
     "wall_s": "wall time (s)",
     "oracle_s": "oracle time (s)",

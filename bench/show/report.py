@@ -437,9 +437,11 @@ def write_report(run_dir, *, output=None, seed=None, metrics=None, checkpoints=N
 <style>{_template("report.css")}</style></head>
 <body>
 <h1>dcm-bench report: {html.escape(lay.root.name)}</h1>
-<p class="meta">Generated {now}. Pixel percentages count distinct work-image pixels evaluated by the oracle;
-metrics are on the filtered output image. Display: exposure maps the reference's 99th-percentile luminance to 1,
-clip to [0, 1], sRGB OETF (the tone mapping PSNR and SSIM use). Shaded bands: min-max over seeds; dashed line:
+<p class="meta">Generated {now}. Percentages are shares of a full render's samples: for a pixel sampler, the
+distinct work-image pixels evaluated by the oracle (each at the reference's spp); for a spp peer (uniform-spp,
+adaptive-spp+DENOISER), the samples of its independent passes over the reference's. Metrics are on the filtered
+output image. Display: exposure maps the reference's 99th-percentile luminance to 1, clip to [0, 1], sRGB OETF
+(the tone mapping PSNR and SSIM use). Shaded bands: min-max over seeds; dashed line:
 the reference's own noise floor; large markers: sampler stages (DCM's end of regular subdivision, of 8x8 boundaries,
 of 4x4 blocks).</p>
 {_manifest_html(lay)}

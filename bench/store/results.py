@@ -8,10 +8,15 @@ sampler            canonical spec text (``str(SamplerSpec)``), e.g. ``dcm[tc=0.1
 params             JSON of the spec's parameters; reconstructor and denoiser ones under
                    ``"+NAME"``
 seed               sampler seed
-checkpoint_pct     requested percentage of work pixels
-evaluated_pct      percentage actually evaluated (the x-axis)
+checkpoint_pct     requested percentage of work pixels (of the reference's
+                   samples, for a spp peer: ``uniform-spp``, ``adaptive-spp+DENOISER``)
+evaluated_pct      share of a full render's samples actually spent, in % (the
+                   x-axis): the pixels evaluated for a pixel sampler, each at
+                   the reference's spp; the samples of its independent passes
+                   over the reference's for a spp peer
 n_evaluated        distinct pixels evaluated; n_requests: pixels requested
                    including repeats; n_samples: n_evaluated x reference spp
+                   (for a spp peer, the samples of its passes)
 rel_l1 ... de2000  :data:`bench.measure.metrics.METRICS` on the output image (the work
                    image after ``oracle.filter.filter_down``)
 rel_l1_work,       the relative norms on the work image itself

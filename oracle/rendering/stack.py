@@ -65,7 +65,7 @@ def _load_mitsuba(scene, work_shape):
 
 
 def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per_pass=4, reference_spp=1024,
-                 seed=0, cache_dir=None, progress=True):
+                 seed=0, pass_tag=None, cache_dir=None, progress=True):
     """Render K independent noisy passes and a converged reference with Mitsuba.
 
     Parameters
@@ -88,7 +88,13 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
     reference_spp : int
         Samples per pixel of the converged reference (scoring only; even for named scenes).
     seed : int
-        Pass ``k`` uses a seed derived from ``(seed, k)``, independent of the reference's.
+        Pass ``k`` uses a seed derived from ``(seed, k)``; the reference (named scenes) is the one
+        rendered at ``seed``. :func:`oracle.stats.derive_seed` pads its tags with zeros, so
+        ``(seed, 0)`` and ``(seed, 1)`` are the seeds of the reference's first chunk of each half:
+        give ``pass_tag`` for passes that share no seed with the reference.
+    pass_tag : int, optional
+        Pass ``k`` uses a seed derived from ``(seed, pass_tag, k)`` instead; any ``pass_tag`` >= 2
+        shares no seed with the reference's chunks ``(seed, half, k)``, ``half`` in {0, 1}.
     cache_dir : str or Path, optional
         Reference cache of :func:`oracle.rendering.render.get_reference` (named scenes).
     progress : bool
@@ -111,6 +117,9 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
     for name, v in (("passes", passes), ("spp_per_pass", spp_per_pass), ("reference_spp", reference_spp)):
         if v < 1:
             raise ValueError(f"{name} must be >= 1, got {v}")
+    if pass_tag is not None and int(pass_tag) < 2:
+        raise ValueError(f"pass_tag must be >= 2 (0 and 1 are the reference's halves), got {pass_tag}")
+    tags = () if pass_tag is None else (int(pass_tag),)
     named = not (isinstance(scene, dict) or (mi.variant() is not None and isinstance(scene, mi.Scene)))
     if named:
         mscene, sensor, integrator, table, desc = scene_parts(scene, quality=quality, work_shape=work_shape)
@@ -128,14 +137,15 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
     times, aux_times = [], []
     for k in range(passes):
         t0 = time.perf_counter()
-        img = mi.render(mscene, sensor=sensor, integrator=integrator, spp=spp_per_pass, seed=derive_seed(seed, k))
+        img = mi.render(mscene, sensor=sensor, integrator=integrator, spp=spp_per_pass,
+                        seed=derive_seed(seed, *tags, k))
         out[k] = np.asarray(img, dtype=np.float32)[..., :3]
         times.append(time.perf_counter() - t0)
         if aov is not None:
             t0 = time.perf_counter()
             # Same sensor, seed and spp as the colour: the same samples (see aux_integrator).
             a = np.asarray(mi.render(mscene, sensor=sensor, integrator=aov, spp=spp_per_pass,
-                                     seed=derive_seed(seed, k)), dtype=np.float32)
+                                     seed=derive_seed(seed, *tags, k)), dtype=np.float32)
             albedo[k], normal[k] = a[..., -6:-3], a[..., -3:]
             aux_times.append(time.perf_counter() - t0)
         if progress:
@@ -158,6 +168,7 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
         print(f"render_stack: reference at {reference_spp} spp, {t_ref:.2f} s", file=sys.stderr)
     meta.update({
         "seed": int(seed),
+        **({} if pass_tag is None else {"pass_tag": int(pass_tag)}),
         "spp": reference_spp,
         "reference_spp": reference_spp,
         "rfilter": str(sensor.film().rfilter()).split("[")[0].strip(),
