@@ -85,3 +85,35 @@ def test_update_keeps_leaderboard_statements(tmp_path):
         "sampler": "dcm", "spec": parse_spec("dcm"), "metric": "rel_l1", "checkpoint": 6.0, "scenes": 3,
         "min_wins": 2.0}
     assert th.thresholds[0]["max"] == pytest.approx(0.116)
+
+
+AMONG = '''
+[[leaderboard]]            # painter wins every scene once dcm is left out of the field
+sampler = "painter"
+metric = "rel_l1"
+checkpoint = 6
+min_wins = 3
+max_mean_rank = 1
+among = ["painter", "random"]
+'''
+
+
+def test_among_ranks_only_the_samplers_it_names(tmp_path):
+    run = write_run(tmp_path / "run")
+    results = check_run(run, statements(tmp_path, AMONG))
+    assert all(r.passed for r in results) and results[0].scene == "leaderboard (3 of 3 scenes, among 2)"
+    # Without among, dcm is in the field and takes painter's wins.
+    failed = [r for r in check_run(run, statements(tmp_path, AMONG.replace('among = ["painter", "random"]\n', '')))
+              if not r.passed]
+    assert [r.bound for r in failed] == ["wins >= 3", "mean rank <= 1"]
+    update_thresholds(run, statements(tmp_path, AMONG), margin=0.1)  # --update writes it back
+    assert load_thresholds(tmp_path / "th.toml").leaderboards[0]["among"] == ["painter", "random"]
+
+
+@pytest.mark.parametrize("among, message", [
+    ('["painter"]', "among must list at least two sampler specs"),
+    ('["dcm", "random"]', "among must name the statement's own sampler 'painter'"),
+])
+def test_malformed_among_is_refused(tmp_path, among, message):
+    with pytest.raises(ValueError, match=message):
+        load_thresholds(statements(tmp_path, AMONG.replace('["painter", "random"]', among)))

@@ -105,6 +105,7 @@ def test_embedded_default_matrix():
     assert 6.0 in m.checkpoints and all(0 < c <= 100 for c in m.checkpoints)
     ci = config.get_matrix("ci", path=resources.files("bench").joinpath("configs/ci.toml"))
     assert ci.quality == "ci" and ci.checkpoints == (2.0, 6.0, 10.0)
+    assert "uniform-spp+oidn" in {str(s) for s in ci.samplers}  # the equal-samples peer (issue 23)
 
 
 def test_config_rejects_unknown_keys(tmp_path):

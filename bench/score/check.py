@@ -22,10 +22,14 @@ A thresholds file (TOML) holds bounds and orderings::
     checkpoint = 6
     scenes = 4                     # optional: the run must rank exactly this many scenes
     min_wins = 3                   # and/or max_wins, max_mean_rank, max_geomean_ratio
+    among = ["dcm", "painter", "stratified", "random"]   # optional: rank these samplers only
 
 A leaderboard statement is checked on :func:`bench.score.leaderboard.leaderboard`
 of the run (wins shared on ties, mean rank, geometric mean of the error
-ratio to each scene's best).
+ratio to each scene's best). With ``among``, the leaderboard ranks only
+those samplers (the statement's own among them), so a statement about a
+field keeps its meaning when a run adds contestants (the pixel samplers'
+standings beside the equal-samples peers, for example).
 
 Values are compared with the mean over the run's ``ok`` rows. A threshold or
 order naming anything the run never measured is an error, not a pass. The
@@ -79,7 +83,7 @@ _LEADERBOARD_BOUNDS = {
     "max_mean_rank": ("mean_rank", "<=", "mean rank"),
     "max_geomean_ratio": ("geomean_ratio_to_best", "<=", "geomean ratio to best"),
 }
-_LEADERBOARD_KEYS = {"sampler", "metric", "checkpoint", "scenes", *_LEADERBOARD_BOUNDS}
+_LEADERBOARD_KEYS = {"sampler", "metric", "checkpoint", "scenes", "among", *_LEADERBOARD_BOUNDS}
 
 
 @dataclasses.dataclass
@@ -200,6 +204,14 @@ def _leaderboard_entry(where, e):
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             _fail(where, f"scenes must be a positive integer, got {n!r}")
         entry["scenes"] = n
+    if "among" in e:
+        among = e["among"]
+        if not isinstance(among, list) or len(among) < 2 or not all(isinstance(x, str) for x in among):
+            _fail(where, f"among must list at least two sampler specs, got {among!r}")
+        names = {n for x in among for n in _names(x, _spec_of(x))}
+        if not set(_names(entry["sampler"], entry["spec"])) & names:
+            _fail(where, f"among must name the statement's own sampler {entry['sampler']!r}")
+        entry["among"] = list(among)
     return entry
 
 
@@ -351,6 +363,10 @@ def _check_leaderboard(rows, floors, e, where):
     if e["checkpoint"] not in cps:
         raise ConfigError(f"{where} names checkpoint {e['checkpoint']:g}%, which the run never measured "
                           f"(checkpoints measured: {', '.join(f'{c:g}' for c in cps)})")
+    among = e.get("among")
+    if among:
+        names = {n for x in among for n in _names(x, _spec_of(x))}
+        rows = [r for r in rows if r["sampler"] in names]
     try:
         board = leaderboard(rows, floors=floors, metrics=[e["metric"]], checkpoints=[e["checkpoint"]])
     except ConfigError as exc:
@@ -361,7 +377,7 @@ def _check_leaderboard(rows, floors, e, where):
         raise ConfigError(f"{where} names sampler {e['sampler']!r}, which the run never ranked on "
                           f"{e['metric']} at {e['checkpoint']:g}% (ranked: {', '.join(by_sampler)})")
     n_scenes = max(s.scenes for s in board)
-    label = f"leaderboard ({t.scenes} of {n_scenes} scenes)"
+    label = f"leaderboard ({t.scenes} of {n_scenes} scenes{f', among {len(among)}' if among else ''})"
     out = []
     if "scenes" in e:
         ok = n_scenes == e["scenes"]
@@ -467,6 +483,8 @@ def _write_toml(path, th, header):
         for key in ("scenes", *_LEADERBOARD_BOUNDS):
             if key in e:
                 out.append(f"{key} = {_toml_num(e[key])}")
+        if "among" in e:
+            out.append("among = [" + ", ".join(_toml_str(x) for x in e["among"]) + "]")
         out.append("")
     Path(path).write_text("\n".join(out), encoding="utf-8")
 
