@@ -553,6 +553,43 @@ def corners_known(mask, r0, r1, c0, c1):
 
 
 @njit(cache=True)
+def weakly_oriented(r0s, r1s, c0s, c1s, idx, values, mask, prior, poffs, h, max_p, ratio, out):
+    """``out[n]``: block ``idx[n]``'s least directional discrepancy is at least ``ratio`` times the mean one.
+
+    The discrepancies are those of its current boundary (evaluated pixels,
+    linear interpolation between them), as :func:`paint_oriented` finds its
+    LDD. A boundary that is the same in every direction (texture, noise) has
+    no direction for an element to follow; a constant one (mean 0) is not flagged.
+    """
+    seq = np.empty((max_p, 3))
+    known = np.empty(max_p, np.bool_)
+    sy = np.empty(max_p)
+    d = np.empty(h)
+    tbh = r1s[0] - r0s[0] if r0s.size else 0
+    tbw = c1s[0] - c0s[0] if r0s.size else 0
+    dtab = disc_table(tbh, tbw, h) if idx.size and (tbh + 1) * (tbw + 1) <= _TAB_MAX_AREA else np.empty((0, 0, 8))
+    for n in range(idx.size):
+        b = idx[n]
+        r0, r1, c0, c1 = r0s[b], r1s[b], c0s[b], c1s[b]
+        P = perimeter(r0, r1, c0, c1)
+        gather_boundary(r0, r1, c0, c1, values, mask, prior, poffs[b], seq, known)
+        luminance_seq(seq, P, sy)
+        if r1 - r0 == tbh and c1 - c0 == tbw and dtab.shape[0] > 0:
+            discrepancies_from(sy, P, h, dtab, d)
+        else:
+            discrepancy_kernel(r0, r1, c0, c1, sy[:P], h, d)
+        lo = np.inf
+        tot = 0.0
+        k = 0
+        for i in range(h):
+            if np.isfinite(d[i]):
+                lo = min(lo, d[i])
+                tot += d[i]
+                k += 1
+        out[n] = k > 0 and tot > 0 and lo * k >= ratio * tot
+
+
+@njit(cache=True)
 def paint_level(img, r0s, r1s, c0s, c1s, kinds, ldds, poffs, prior, values, mask, h, max_p, skip, coons=False):
     """Paint every block of a level whose four corners are evaluated.
 
@@ -978,4 +1015,47 @@ def paint_split(img, r0s, r1s, c0s, c1s, kinds, cplx, skip, half, values, mask, 
                 P = perimeter(qa, qb, qc, qd)
                 gather_boundary(qa, qb, qc, qd, values, mask, noprior, -1, seq, known)
                 paint_oriented(img, qa, qb, qc, qd, seq, P, sy, h, scratch, -1, half, half, dtab, etab)
+    return n
+
+
+@njit(cache=True)
+def paint_smooth_quads(img, r0s, r1s, c0s, c1s, idx, half, values, mask, max_p):
+    """Paint smooth blocks ``idx`` as their quads once the quads' corners are evaluated (``early_smooth``).
+
+    Each quad is the Coons patch of its own boundary (bilinear in its
+    corners when nothing else on it is evaluated), as the next iteration
+    paints the quads of a smooth block. Quads split at ``r0 + half`` and
+    ``c0 + half`` like :func:`dcm.blocks.quad_level`. Returns the number of
+    blocks painted this way.
+    """
+    seq = np.empty((max_p, 3))
+    known = np.empty(max_p, np.bool_)
+    noprior = np.zeros((1, 3))
+    n = 0
+    for i in range(idx.size):
+        b = idx[i]
+        r0, r1, c0, c1 = r0s[b], r1s[b], c0s[b], c1s[b]
+        rm = r0 + half if r0 + half < r1 else r1
+        cm = c0 + half if c0 + half < c1 else c1
+        if rm == r1 and cm == c1:
+            continue
+        if not (corners_known(mask, r0, rm, c0, cm) and corners_known(mask, rm, r1, cm, c1)
+                and mask[r0, c1] and mask[rm, c1] and mask[r1, c0] and mask[r1, cm]):
+            continue
+        n += 1
+        for qi in range(2):
+            qa = r0 if qi == 0 else rm
+            qb = rm if qi == 0 else r1
+            if qa == qb:
+                continue
+            for qj in range(2):
+                qc = c0 if qj == 0 else cm
+                qd = cm if qj == 0 else c1
+                if qc == qd:
+                    continue
+                if qb - qa < 2 or qd - qc < 2 or not side_pixels_known(mask, qa, qb, qc, qd):
+                    paint_bilinear(img, qa, qb, qc, qd, values)
+                else:
+                    gather_boundary(qa, qb, qc, qd, values, mask, noprior, -1, seq, known)
+                    paint_coons(img, qa, qb, qc, qd, seq)
     return n

@@ -29,6 +29,7 @@ from ._kernels import (
     new_pixels,
     overlay,
     paint_level,
+    paint_smooth_quads,
     paint_split,
     pixels_at_batch,
     predict_points,
@@ -36,6 +37,7 @@ from ._kernels import (
     segment_transition,
     simplicity_batch,
     spacing_pixels,
+    weakly_oriented,
 )
 from .blocks import corner_flat, elementary_level, lattice, quad_level, subdivision_levels
 from .contour import LUMA
@@ -119,6 +121,25 @@ class DCMSampler(Sampler):
         what makes that pass) and paint untested edge blocks as their quads (see
         :meth:`_centres`; not in the paper). Off by default: it trades rel L1
         at low budgets for FLIP (docs/results/unseen-content.md).
+    texture : float
+        Untested elementary edge blocks without a direction (not in the
+        paper): until its simplicity tests run, an edge block whose least
+        directional discrepancy (Section 3.2) is at least ``texture`` times
+        the mean over the ``h`` directions is painted as the Coons patch of
+        its boundary (``fill``), not as an oriented element. On texture the
+        LDD of a partial boundary is arbitrary and the element streaks
+        across the block; a straight edge has one direction far below the
+        others and keeps its element. 0 = off (the paper's elements).
+    early_smooth : int
+        After slice ``early_smooth`` (of ``chunks``) of the elementary edge
+        blocks, evaluate the corners of the quads of every smooth elementary
+        block (its side midpoints and centre, in seeded random order) and
+        paint such a block as its four quads (not in the paper, where a
+        smooth block's quads get their corners only in the next iteration's
+        classification, after every edge block of the level; the
+        classification then reuses these pixels). Smooth blocks hold most of
+        the error of the renders past 8 % of the pixels while getting a few
+        percent of them (docs/results/curve-diagnosis.md). 0 = off.
     descend : int
         After each of the first ``descend`` slices (``chunks``) of the
         elementary edge blocks, take its blocks' quads through the next
@@ -182,6 +203,8 @@ class DCMSampler(Sampler):
         "fill": Param("coons", choice("coons", "bilinear")),
         "centres": Param(False, flag()),
         "descend": Param(0, integer(min=0)),
+        "texture": Param(0.0, number(min=0, max=1)),
+        "early_smooth": Param(0, integer(min=0)),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -248,6 +271,7 @@ class DCMSampler(Sampler):
         self.counts = {}
         self.stage = "start"
         self._early = None  # quads of the next level begun by _descend
+        self._smooth_early = False  # the smooth blocks' quad corners were asked for (early_smooth)
         self._queue = np.empty(0, np.int64)
         self._qpos = 0
         if self._degenerate:
@@ -597,6 +621,8 @@ class DCMSampler(Sampler):
             yield from self._boundary_part(lv, part)
             if k < int(self.config["descend"]) and lv.size == self.block:
                 yield from self._descend(lv, part)
+            if k + 1 == int(self.config["early_smooth"]) and lv.size == self.block:
+                yield self._new(self._smooth_quad_corners(lv))
 
     def _boundary_part(self, lv, idx):
         W = self.shape[1]
@@ -650,6 +676,24 @@ class DCMSampler(Sampler):
         self._early[kids] = True
         yield from self._boundary(nxt, kids[nxt.kind[kids] == EDGE])
         self.stage = stage
+
+    def _smooth_quad_corners(self, lv):
+        """Flat indices of the side midpoints and centres of the smooth blocks of ``lv`` (``early_smooth``).
+
+        The corners of their quads (:func:`dcm.blocks.quad_level`), blocks in
+        seeded random order so that a partial batch is spread over the image.
+        """
+        sm = np.nonzero(lv.kind == SMOOTH)[0]
+        sm = sm[self.rng.permutation(sm.size)]
+        half = lv.size // 2
+        r0, r1 = lv.r0[sm].astype(np.int64), lv.r1[sm].astype(np.int64)
+        c0, c1 = lv.c0[sm].astype(np.int64), lv.c1[sm].astype(np.int64)
+        rm = np.where(r0 + half < r1, r0 + half, r1)
+        cm = np.where(c0 + half < c1, c0 + half, c1)
+        W = self.shape[1]
+        pts = np.stack([r0 * W + cm, rm * W + c0, rm * W + cm, rm * W + c1, r1 * W + cm], axis=1)
+        self._smooth_early = True
+        return pts.ravel()
 
     def _centres(self, lv, idx):
         """Flat indices of the centres of blocks ``idx`` (``centres``; not in the paper).
@@ -961,8 +1005,22 @@ class DCMSampler(Sampler):
             self._paint(img, lv, skip)
 
     def _paint(self, img, lv, skip):
-        paint_level(img, lv.r0, lv.r1, lv.c0, lv.c1, lv.kind, lv.ldd, lv.poff, lv.prior, self._vals,
+        kind = lv.kind
+        ratio = float(self.config["texture"])
+        if ratio > 0 and lv.size == self.block:
+            # ``texture``: untested edge blocks without a direction are painted as smooth blocks
+            cand = np.nonzero((lv.kind != SMOOTH) & ~lv.tested & ~lv.complex & ~skip)[0]
+            weak = np.zeros(cand.size, np.bool_)
+            weakly_oriented(lv.r0, lv.r1, lv.c0, lv.c1, cand, self._vals, self._mask, lv.prior, lv.poff, self.h,
+                            lv.max_perimeter, ratio, weak)
+            kind = kind.copy()
+            kind[cand[weak]] = SMOOTH
+        paint_level(img, lv.r0, lv.r1, lv.c0, lv.c1, kind, lv.ldd, lv.poff, lv.prior, self._vals,
                     self._mask, self.h, lv.max_perimeter, skip, self.config["fill"] == "coons")
+        if self._smooth_early and lv.size == self.block:
+            sm = np.nonzero((lv.kind == SMOOTH) & ~skip)[0]
+            paint_smooth_quads(img, lv.r0, lv.r1, lv.c0, lv.c1, sm, lv.size // 2, self._vals, self._mask,
+                               lv.max_perimeter)
         split = lv.complex
         if self.config["centres"] and lv.size == self.block:
             # untested edge blocks with their centres (_centres) go as their quads too
