@@ -32,7 +32,8 @@ contract asks) and never more than the oracle's ``samples_remaining``; it
 finishes after K passes at every pixel. :meth:`UniformSppSampler.run_to_share`
 spends up to p % of a full render. An equal-cost driver that sets the
 oracle's ``sample_budget`` and steps until nothing is spent
-(:mod:`bench.cost.equal_cost`) gets the same images.
+(:mod:`bench.cost.equal_cost`, and ``dcm-bench run`` at p % of the
+reference's samples: :mod:`bench.run.single`) gets the same images.
 
 A converged oracle (an HDR photograph, a user's EXR, a cached reference)
 has no passes to spend: :meth:`bind` refuses it in one line
