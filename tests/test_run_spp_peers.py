@@ -10,16 +10,20 @@ import json
 
 import numpy as np
 import pytest
+from test_aux import _xml
+from test_runner import tiny_reference
 
 from bench.cli import main
 from bench.measure.metrics import rel_l1
 from bench.run import registry
+from bench.run.runner import run_matrix
 from bench.run.sources import output_image
 from bench.run.stacks import MAX_RUN_PASSES, RUN_PASS_TAG, get_stack, is_spp_peer, run_stack_plan
 from bench.score.leaderboard import leaderboard
 from bench.show import plots
 from bench.store.layout import RunLayout
 from bench.store.results import read_results
+from oracle.errors import ConfigError
 from oracle.noisy import read_stack
 from oracle.rendering.render import get_reference, spp_passes
 from oracle.stats import derive_seed
@@ -126,3 +130,29 @@ def test_spp_peers_are_on_the_leaderboard_the_report_and_the_plots(spp_run):
         assert spec in html
     assert "share of a full render&#x27;s samples" in html or "share of a full render's samples" in html
     assert list((spp_run / "plots").glob("*rel_l1*.svg"))
+
+
+def test_an_in_memory_reference_has_no_renderer_either(tmp_path):
+    with pytest.raises(ConfigError, match="'mine' is an in-memory reference with no renderer"):
+        run_matrix(tmp_path / "o", scenes=[("mine", tiny_reference())], samplers=["uniform-spp"], checkpoints="5")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_an_xml_scene_gets_its_passes_and_their_albedo_and_normal(tmp_path, capsys):
+    xml = _xml(tmp_path, "<integrator type='path'/>", "s.xml")
+    out = tmp_path / "o"
+    assert main(["run", "--scene", str(xml), "--size", "30x30", "--quality", "ci", "--checkpoints", "50,100",
+                 "--sampler", "uniform-spp+oidn[aux=albedo+normal]", "--sampler", "uniform-spp", "-o", str(out),
+                 "--no-report"]) == 0
+    rows = {(r["sampler"], r["checkpoint_pct"]): r for r in read_results(out / "results.csv")}
+    assert all(r["status"] == "ok" for r in rows.values())
+    assert rows[("uniform-spp", 100.0)]["n_samples"] == 16 * 900 and rows[("uniform-spp", 50.0)]["n_samples"] == 8 * 900
+    # A path tracer without AOVs (ptracer): aux is refused once its passes say so, before any row.
+    pt = _xml(tmp_path, "<integrator type='ptracer'/>", "pt.xml")
+    capsys.readouterr()
+    assert main(["run", "--scene", str(pt), "--size", "30x30", "--quality", "ci", "--checkpoints", "50",
+                 "--sampler", "uniform-spp+oidn[aux=albedo+normal]", "-o", str(tmp_path / "o2"), "--no-report"]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("dcm-bench: error")]
+    assert len(err) == 1 and "the passes of scene 'pt' have none" in err[0]
+    assert not (tmp_path / "o2").exists()

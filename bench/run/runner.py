@@ -376,7 +376,7 @@ def _run_matrix(layout, sources, settings, client):
                 den = getattr(make_sampler(spec), "denoiser", None)
                 if getattr(den, "aux", ()) and not stack.has_aux:
                     raise ConfigError(f"sampler {spec.text!r}: {spec.denoiser} uses {' and '.join(den.aux)}, and "
-                                      f"scene {label!r}'s passes have none ({stack.meta.get('aux', '')}); "
+                                      f"the passes of scene {label!r} have none ({stack.meta.get('aux', '')}); "
                                       "use aux=none")
             stacks[label] = (stack, stack_path)
 
