@@ -553,6 +553,13 @@ def corners_known(mask, r0, r1, c0, c1):
 
 
 @njit(cache=True)
+def quad_corners_known(mask, r0, rm, r1, c0, cm, c1):
+    """Every corner of the four quads of a block split at ``rm``, ``cm``: its corners, the cross's ends, its centre."""
+    return (corners_known(mask, r0, rm, c0, cm) and corners_known(mask, rm, r1, cm, c1)
+            and mask[r0, c1] and mask[rm, c1] and mask[r1, c0] and mask[r1, cm])
+
+
+@njit(cache=True)
 def weakly_oriented(r0s, r1s, c0s, c1s, idx, values, mask, prior, poffs, h, max_p, ratio, out):
     """``out[n]``: block ``idx[n]``'s least directional discrepancy is at least ``ratio`` times the mean one.
 
@@ -997,9 +1004,7 @@ def paint_split(img, r0s, r1s, c0s, c1s, kinds, cplx, skip, half, values, mask, 
         cm = c0 + half if c0 + half < c1 else c1
         if rm == r1 and cm == c1:
             continue
-        # every quad corner: the block's corners, the ends of the cross and its centre
-        if not (corners_known(mask, r0, rm, c0, cm) and corners_known(mask, rm, r1, cm, c1)
-                and mask[r0, c1] and mask[rm, c1] and mask[r1, c0] and mask[r1, cm]):
+        if not quad_corners_known(mask, r0, rm, r1, c0, cm, c1):
             continue
         n += 1
         for qi in range(2):
@@ -1039,8 +1044,7 @@ def paint_smooth_quads(img, r0s, r1s, c0s, c1s, idx, half, values, mask, max_p):
         cm = c0 + half if c0 + half < c1 else c1
         if rm == r1 and cm == c1:
             continue
-        if not (corners_known(mask, r0, rm, c0, cm) and corners_known(mask, rm, r1, cm, c1)
-                and mask[r0, c1] and mask[rm, c1] and mask[r1, c0] and mask[r1, cm]):
+        if not quad_corners_known(mask, r0, rm, r1, c0, cm, c1):
             continue
         n += 1
         for qi in range(2):
