@@ -162,8 +162,8 @@ class _Tracer:
             aux_sums = np.add.reduceat(aux, starts, axis=0)
         return sums, sumsq, n_invalid, aux_sums
 
-    def _samples(self, scene, sensor, integrator, sampler, r, c, scale, seed):
-        """Radiance of one jittered path sample per entry of the pixel rows ``r`` and columns ``c``."""
+    def _camera_rays(self, sensor, sampler, r, c, scale, seed):
+        """One jittered camera ray (and its weight) per entry of the pixel rows ``r`` and columns ``c``."""
         mi, dr = self.mi, self.dr
         H, W = self.shape
         sampler.seed(seed, dr.width(r))
@@ -174,20 +174,17 @@ class _Tracer:
         aperture = sampler.next_2d() if sensor.needs_aperture_sample() else mi.Point2f(0.5)
         ray, weight = sensor.sample_ray_differential(t, 0.5, pos, aperture)
         ray.scale_differential(scale)
+        return ray, weight
+
+    def _samples(self, scene, sensor, integrator, sampler, r, c, scale, seed):
+        """Radiance of one jittered path sample per entry of the pixel rows ``r`` and columns ``c``."""
+        ray, weight = self._camera_rays(sensor, sampler, r, c, scale, seed)
         spec, _valid, _aovs = integrator.sample(scene, sampler, ray, None, True)
         return spec * weight
 
     def _samples_aux(self, scene, sensor, integrator, aov, sampler, r, c, scale, seed):
         """:meth:`_samples` plus the albedo and normal of the same rays (the AOVs draw no random numbers)."""
-        mi, dr = self.mi, self.dr
-        H, W = self.shape
-        sampler.seed(seed, dr.width(r))
-        jitter = sampler.next_2d()
-        pos = mi.Point2f((c + jitter.x) / W, (r + jitter.y) / H)
-        t = self._time(sensor, sampler)
-        aperture = sampler.next_2d() if sensor.needs_aperture_sample() else mi.Point2f(0.5)
-        ray, weight = sensor.sample_ray_differential(t, 0.5, pos, aperture)
-        ray.scale_differential(scale)
+        ray, weight = self._camera_rays(sensor, sampler, r, c, scale, seed)
         spec, _valid, _aovs = integrator.sample(scene, sampler, ray, None, True)
         _, _, aovs = aov.sample(scene, sampler, ray, None, True)
         return spec * weight, aovs
