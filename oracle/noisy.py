@@ -15,6 +15,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import OpenEXR
 
 from .core import BudgetExceeded, InvalidReference, OracleError, PixelOracle, Reference
 from .io.exr import write_exr_atomic
@@ -233,8 +234,6 @@ def write_stack(path, stack):
     path : str or Path
     stack : NoisyStack
     """
-    import OpenEXR
-
     if not isinstance(stack, NoisyStack):
         raise TypeError(f"stack must be a NoisyStack, got {type(stack).__name__}")
     path = Path(path)
@@ -291,8 +290,6 @@ def read_stack(path):
         or channel type disagree with the reference, or non-finite values;
         the message names the file and the pass.
     """
-    import OpenEXR
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"noisy stack file not found: {path}")

@@ -22,7 +22,7 @@ def derive_seed(seed, *tags):
 
 def ci_half_width(std, n, *, level=0.95):
     """Student-t half-width ``t_{(1+level)/2, n-1} * std / sqrt(n)`` of a mean of ``n`` values (n >= 2)."""
-    from scipy import stats
+    from scipy import stats  # deferred: scipy.stats (0.8 s), only intervals need it
 
     n = np.asarray(n, np.float64)
     return stats.t.ppf(0.5 + level / 2, np.maximum(n - 1, 1)) * np.asarray(std) / np.sqrt(n)

@@ -61,7 +61,7 @@ def _report(what, local_s, cluster_s, compute_s, n_tasks, workers):
 
 
 def bench_render(client, workers, *, scene, quality, spp, tile):
-    from distributed import get_task_stream
+    from distributed import get_task_stream  # deferred: distributed, only cluster runs need it
 
     t0 = time.perf_counter()
     local = render_reference(scene, quality=quality, spp=spp, progress=False)
@@ -83,7 +83,7 @@ def bench_render(client, workers, *, scene, quality, spp, tile):
 
 
 def bench_sweep(client, workers, *, scenes, quality, seeds, samplers):
-    from distributed import get_task_stream
+    from distributed import get_task_stream  # deferred: distributed, only cluster runs need it
 
     for s in scenes:  # outside the timing: both sides read the same cached reference
         sources.load_reference(sources.scene_source(s, quality=quality), progress=True)
@@ -132,7 +132,7 @@ def main(argv=None):
     p.add_argument("--no-render", action="store_true")
     p.add_argument("--no-sweep", action="store_true")
     args = p.parse_args(argv)
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # deferred: distributed, only cluster runs need it
 
     tile = parse_tile(args.tile or DEFAULT_TILE)
     t0 = time.perf_counter()

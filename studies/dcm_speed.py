@@ -141,7 +141,7 @@ def _mitsuba_time(rows, cols, shape, *, scene, spp, spp_measure):
     frame scaled by ``n / (H W)``, and ``oracle.rendering.live.trace_pixels`` of exactly
     these pixels.
     """
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     mscene, sensor, integ, _, desc = scene_parts(scene, work_shape=shape)
     H, W = shape

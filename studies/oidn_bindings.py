@@ -29,7 +29,7 @@ __all__ = ["render_noisy", "denoise_pyoidn", "denoise_mitsuba_oidn", "main"]
 def render_noisy(scene, shape, spp, *, seed=7):
     """A colour-only render of a built-in scene at ``spp``, (H, W, 3) float32."""
     variant()
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     desc = resolve_scene(scene, work_shape=shape)
     mscene, _ = to_mitsuba(desc)
@@ -39,13 +39,13 @@ def render_noisy(scene, shape, spp, *, seed=7):
 
 
 def denoise_pyoidn(color, *, quality="high"):
-    import pyoidn  # its Device() default is the CPU device
+    import pyoidn  # deferred: optional OIDN binding; its Device() default is the CPU device
 
     return pyoidn.denoise(color, hdr=True, quality=quality)
 
 
 def denoise_mitsuba_oidn(color, *, quality="high", _device={}):
-    import mitsuba_oidn as mo
+    import mitsuba_oidn as mo  # deferred: OIDN binding
 
     if "cpu" not in _device:
         _device["cpu"] = mo.Device(mo.DeviceType.CPU)
@@ -78,7 +78,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--images", metavar="NPZ", help="keep the renders in this .npz and reuse them on the next run")
     args = ap.parse_args(argv)
-    import mitsuba_oidn
+    import mitsuba_oidn  # deferred: OIDN binding
     import pyoidn
 
     print(f"pyoidn (OIDN {pyoidn.version.oidn_version}); "

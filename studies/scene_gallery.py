@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from oracle.filter import filter_down
 from oracle.rendering.render import get_reference, render_reference
@@ -59,8 +60,6 @@ def gallery_image(ref):
 
 
 def main(argv=None):
-    from PIL import Image
-
     ap = argparse.ArgumentParser(prog="scene_gallery", description=__doc__.splitlines()[0])
     ap.add_argument("out_dir", type=Path)
     ap.add_argument("--quality", default="default", choices=("ci", "default", "paper"))

@@ -146,6 +146,35 @@ def test_no_project_import_inside_a_function_off_the_allow_list():
     assert not bad, "\n".join(bad)
 
 
+def undeclared_deferrals(root, packages):
+    """Imports inside functions, of any module, whose line (or the line above) does not say ``# deferred: why``.
+
+    An import stays inside a function only to defer a heavy or optional
+    dependency (mitsuba, distributed, an OIDN binding...), and then it says so.
+    """
+    bad = []
+    for package in packages:
+        for path in sorted((root / package).rglob("*.py")):
+            lines = path.read_text(encoding="utf-8").splitlines()
+            tree = ast.parse("\n".join(lines), filename=str(path))
+            seen = set()
+            for fn in ast.walk(tree):
+                if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    continue
+                for node in ast.walk(fn):
+                    if isinstance(node, (ast.Import, ast.ImportFrom)) and node.lineno not in seen:
+                        seen.add(node.lineno)
+                        here, above = lines[node.lineno - 1], lines[node.lineno - 2] if node.lineno > 1 else ""
+                        if "# deferred:" not in here and "# deferred:" not in above:
+                            bad.append(f"{path.relative_to(root)}:{node.lineno}: {here.strip()}")
+    return bad
+
+
+def test_every_import_inside_a_function_says_why_it_is_deferred():
+    bad = undeclared_deferrals(ROOT, GRAPH_PACKAGES)
+    assert not bad, "import at module level, or say '# deferred: why':\n" + "\n".join(bad)
+
+
 def test_allow_list_names_imports_that_exist():
     # An entry whose import has moved to module level must go, or the list only grows.
     inner = {(i.module, i.target) for i in scan(ROOT, GRAPH_PACKAGES) if i.in_function}
@@ -216,3 +245,12 @@ def test_room_checker_catches_an_import_up_the_order(tmp_path):
     assert room_problems(root, ("high", "low")) == [
         "bench.high.n:1 (high) imports bench.low.m (low), a room above it"]
 
+
+
+def test_deferral_checker_wants_a_reason_for_every_lazy_import(tmp_path):
+    root = _tree(tmp_path, {
+        "pkg/__init__.py": "import json\n",
+        "pkg/a.py": ("def f():\n    import json\n    return json\n\n\n"
+                     "def g():\n    import mitsuba  # deferred: heavy\n    # deferred: optional\n    import pyoidn\n"),
+    })
+    assert undeclared_deferrals(root, ("pkg",)) == ["pkg/a.py:2: import json"]

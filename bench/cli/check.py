@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from oracle.errors import ConfigError
 
@@ -30,8 +31,6 @@ def register(subparsers):
 
 
 def check_command(args):
-    from pathlib import Path
-
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ConfigError(f"run directory {str(run_dir)!r} does not exist")

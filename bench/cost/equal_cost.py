@@ -528,7 +528,7 @@ def equal_cost_figures(run_dir, *, metrics=("rel_l1", "relmse", "flip"), out_dir
     paths : list of Path
         ``SCENE__equal_cost__METRIC.FORMAT``.
     """
-    from matplotlib.ticker import NullFormatter
+    from matplotlib.ticker import NullFormatter  # deferred: matplotlib, only figures need it
 
     rows = ok_rows(read_results(run_dir))
     if not rows:

@@ -179,7 +179,7 @@ def _load():
 
 def _full_render(mscene, sensor, integrator, spp, *, seed, chunk_spp):
     """Mean of a full render at ``spp`` in passes of at most ``chunk_spp``; returns (image, seconds)."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     acc = None
     t0 = time.perf_counter()
@@ -310,7 +310,7 @@ def _live_scene(scene, settings):
 
 def _warm_up(live, spec):
     """Compile (or load from ~/.drjit and numba's cache) both paths' kernels outside the clocks; returns seconds."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     H, W = live.shape
     t0 = time.perf_counter()
@@ -413,7 +413,7 @@ def time_scene(scene, settings=None):
         A denoiser asks for albedo and normal the scene's integrator cannot
         give (refused before anything is timed).
     """
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     s = TimingSettings() if settings is None else settings
 

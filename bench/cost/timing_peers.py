@@ -125,7 +125,7 @@ def uniform_time_to_reach(mscene, sensor, integrator, full_out, target, *, spp, 
         of all passes), ``uniform_spp``, ``uniform_reached``, ``uniform_rel_l1``;
         with a denoiser also ``uniform_denoise_s`` (part of ``uniform_s``).
     """
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     use_aux = denoiser is not None and bool(denoiser.aux)
     if use_aux and aov is None:

@@ -165,7 +165,7 @@ def psnr(reference, approx, *, exposure=None):
     psnr : float
         ``inf`` when the tone-mapped images are identical.
     """
-    from skimage.metrics import peak_signal_noise_ratio
+    from skimage.metrics import peak_signal_noise_ratio  # deferred: scikit-image metrics (0.3 s)
 
     ref, app = _display_pair(reference, approx, exposure)
     if np.array_equal(ref, app):
@@ -191,7 +191,7 @@ def ssim(reference, approx, *, exposure=None):
     ssim : float
         1 for identical images.
     """
-    from skimage.metrics import structural_similarity
+    from skimage.metrics import structural_similarity  # deferred: scikit-image metrics (0.3 s)
 
     ref, app = _display_pair(reference, approx, exposure)
     side = min(ref.shape[:2])
@@ -222,7 +222,7 @@ def flip(reference, approx):
     # FLIP's OpenMP threads busy-wait by default; on a shared 2-core machine that made each call
     # 3-5x slower. Passive waiting costs nothing when idle; it only takes effect before libgomp loads.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    import flip_evaluator
+    import flip_evaluator  # deferred: after OMP_WAIT_POLICY is set (above)
 
     ref, app = _check_pair(reference, approx)
     ref = np.ascontiguousarray(np.clip(ref, 0, None), dtype=np.float32)
@@ -248,7 +248,7 @@ def de2000(reference, approx, *, exposure=None):
     delta_e : float
         Mean over pixels, in CIE Lab units (about 1 is just noticeable).
     """
-    import colour
+    import colour  # deferred: colour-science (1.2 s), only de2000 needs it
 
     ref, app = _check_pair(reference, approx)
     k = exposure_scale(ref) if exposure is None else float(exposure)

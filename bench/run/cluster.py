@@ -62,7 +62,7 @@ def scheduler_from_env(scheduler=None, scheduler_file=None, *, environ=None):
 
 
 def _timeout():
-    import dask.config
+    import dask.config  # deferred: distributed, only cluster runs need it
     from dask.utils import parse_timedelta
 
     return parse_timedelta(dask.config.get("distributed.comm.timeouts.connect", "30s"), default="seconds")
@@ -94,7 +94,7 @@ def connect(scheduler=None, *, scheduler_file=None, timeout=None):
     if not scheduler and not scheduler_file:
         raise ConfigError("connect: expected a scheduler address or a scheduler file")
     try:
-        from distributed import Client
+        from distributed import Client  # deferred: distributed, only cluster runs need it
     except ImportError:
         raise ConfigError("--scheduler needs the 'distributed' package: pip install distributed") from None
     timeout = _timeout() if timeout is None else float(timeout)
@@ -200,7 +200,7 @@ def run_on_cluster(client, tasks, references, checkpoints, *, record, error_rows
     resubmitted : int
         Runs submitted again because their reference was lost with a worker.
     """
-    from distributed import as_completed
+    from distributed import as_completed  # deferred: distributed, only cluster runs need it
 
     scattered = {}
 

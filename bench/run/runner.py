@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from oracle.core import Reference
 from oracle.errors import ConfigError, DcmBenchError, SceneError
@@ -348,8 +349,6 @@ def run_matrix(out_dir, *, scenes, samplers, checkpoints, seeds=1, quality="defa
 
 
 def _run_matrix(layout, sources, settings, client):
-    from tqdm import tqdm
-
     labels = [s.label for s in sources]
     specs, checkpoints, seeds, show = settings.specs, settings.checkpoints, settings.seeds, settings.progress
 

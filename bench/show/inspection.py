@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from oracle.errors import ConfigError
 
@@ -118,8 +119,6 @@ def describe(info, ref):
 
 
 def _write_png(path, image):
-    from PIL import Image
-
     Image.fromarray(image).save(path)
 
 

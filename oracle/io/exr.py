@@ -46,6 +46,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import OpenEXR
 
 from ..core import Reference
 from .exr_header import MAX_VALUES, ChannelSpec, ExrError, PartHeader, read_header
@@ -100,8 +101,6 @@ def write_reference(path, ref):
     -------
     path : Path
     """
-    import OpenEXR
-
     if not isinstance(ref, Reference):
         raise TypeError(f"ref must be a Reference, got {type(ref).__name__}")
     path = Path(path)
@@ -156,8 +155,6 @@ def write_exr_atomic(path, header, channels):
     -------
     path : Path
     """
-    import OpenEXR
-
     path = Path(path)
     # OpenEXR.File turns the dict's values into Channel objects: hand it a copy.
     with atomic_path(path) as tmp, OpenEXR.File(header, dict(channels)) as f:
@@ -229,8 +226,6 @@ def _captured_output(sink):
 
 def _decode(path, part_index):
     """Decode every channel of one part with the OpenEXR library; wrap its exceptions and warnings."""
-    import OpenEXR
-
     printed = []
     try:
         with _captured_output(printed), OpenEXR.File(str(path), separate_channels=True) as f:

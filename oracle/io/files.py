@@ -7,6 +7,7 @@ import datetime
 import os
 import platform
 import tempfile
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -95,8 +96,6 @@ _STAMPED = ("mitsuba", "drjit", "scikit-image", "flip-evaluator", "colour-scienc
 
 def versions(dists=_STAMPED):
     """Toolkit, Python, NumPy, OS and the named distributions' versions (None when not installed)."""
-    from importlib import metadata
-
     try:
         toolkit = metadata.version("dcm-bench")
     except metadata.PackageNotFoundError:

@@ -79,7 +79,7 @@ def pyrender():
         # numpy 2 removed the alias; pyrender 0.1.45 still uses it in Mesh.bounds.
         np.infty = np.inf
     try:
-        import pyrender as _pr
+        import pyrender as _pr  # deferred: pyrender picks an OpenGL platform on import
     except ImportError as exc:
         pkgs = _LIBS.get(_PLATFORM, (None, None, "libosmesa6 or libegl1 libegl-mesa0 libgl1-mesa-dri"))[2]
         raise RuntimeError(

@@ -61,7 +61,7 @@ def aux_integrator(integrator):
     reason : str
         Empty, or why there are none (for the one-line note).
     """
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     try:
         # Building the wrapper is Mitsuba's own test of whether the integrator can give AOVs.
@@ -78,7 +78,7 @@ class _Tracer:
     """Ray generation, integration and primary-hit ids for one loaded scene."""
 
     def __init__(self, scene, *, sensor=None, integrator=None, id_table=None, aux=False):
-        import drjit as dr
+        import drjit as dr  # deferred: drjit, only rendering needs it
         import mitsuba as mi
 
         variant = mi.variant()

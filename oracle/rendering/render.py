@@ -14,9 +14,11 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from ..core import Reference
 from ..errors import SceneError
@@ -77,7 +79,7 @@ def _mesh(mi, obj):
     p["vertex_positions"] = np.ascontiguousarray(obj.vertices, np.float32).ravel()
     p["faces"] = np.ascontiguousarray(obj.faces, np.uint32).ravel()
     if obj.smooth:
-        import trimesh
+        import trimesh  # deferred: trimesh (0.6 s), only tessellation needs it
 
         tm = trimesh.Trimesh(obj.vertices, obj.faces, process=False)
         p["vertex_normals"] = np.ascontiguousarray(tm.vertex_normals, np.float32).ravel()
@@ -97,7 +99,7 @@ def to_mitsuba(desc):
         plus one, 0 = miss) to the object id (``desc.objects`` index plus one).
     """
     variant()
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     if desc.xml_path is not None:
         scene = getattr(desc, "mitsuba_scene", None)
@@ -133,7 +135,7 @@ def make_sensor(desc, work_shape, *, sampler="ldsampler", crop=None):
     ``(row, col, rows, cols)`` window of the film, renders only those pixels.
     """
     variant()
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     if getattr(desc, "sensor_dict", None) is not None:
         return xml_sensor(desc, work_shape, sampler=sampler, crop=crop)
@@ -162,7 +164,7 @@ def make_sensor(desc, work_shape, *, sampler="ldsampler", crop=None):
 def scene_integrator(desc, mscene):
     """The integrator the reference is rendered with: the XML's own (Mitsuba's default ``path`` when it names
     none), else the description's with its ``max_depth``."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     if desc.xml_path is not None:
         return mscene.integrator() or mi.load_dict({"type": "path"})
@@ -210,7 +212,7 @@ def primary_hits(scene, sensor, table, work_shape):
     normal : (H, W, 3) float32 ndarray
         World-space shading normal, 0 = background.
     """
-    import drjit as dr
+    import drjit as dr  # deferred: drjit, only rendering needs it
     import mitsuba as mi
 
     h, w = work_shape
@@ -297,10 +299,6 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
         XML scenes add ``id_agreement``, ``lines_on_discontinuity`` and
         ``notes`` to ``meta``.
     """
-    import time
-
-    from tqdm import tqdm
-
     preset = resolve_quality(quality)
     total = int(preset["spp"] if spp is None else spp)
     if total < 2 or total % 2:
@@ -311,7 +309,7 @@ def render_reference(scene, *, quality="default", spp=None, seed=0, work_shape=N
     desc = resolve_scene(scene, work_shape=work_shape, quality=quality, defines=defines, sensor=sensor)
     shape = tuple(desc.work_shape)
     variant()
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     mscene, table = to_mitsuba(desc)
     integ = scene_integrator(desc, mscene)

@@ -46,7 +46,7 @@ def _prepare_dict(d, work_shape):
 
 def _load_mitsuba(scene, work_shape):
     """A Mitsuba dict or loaded scene -> (scene, sensor, integrator); dicts get the work shape and a box filter."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     if isinstance(scene, dict):
         if mi.variant() is None:
@@ -111,7 +111,7 @@ def render_stack(scene, *, work_shape=None, quality="default", passes=8, spp_per
         says why, and one note is printed on stderr. ``meta["aux_time_s"]``
         holds the AOV passes' times (``pass_time_s`` stays the colour's).
     """
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     passes, spp_per_pass, reference_spp = int(passes), int(spp_per_pass), int(reference_spp)
     for name, v in (("passes", passes), ("spp_per_pass", spp_per_pass), ("reference_spp", reference_spp)):

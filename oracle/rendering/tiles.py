@@ -22,6 +22,7 @@ import json
 import sys
 
 import numpy as np
+from tqdm import tqdm
 
 from ..errors import SceneError
 from ..io.cache import cache_paths, cached_reference
@@ -135,7 +136,7 @@ def render_tile(scene, window, *, quality="default", spp=None, seed=0, work_shap
     """
     _, shape, total = _settings(quality, spp, work_shape)
     desc, mscene, _, integ = _loaded(scene, shape, defines, sensor)
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     r0, c0, th, tw = (int(v) for v in window)
     shape = tuple(desc.work_shape)
@@ -228,8 +229,6 @@ def render_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_s
         Layers and metadata as from ``render_reference``, plus
         ``meta["tiles"]`` (``"ROWSxCOLS"``).
     """
-    from tqdm import tqdm
-
     preset, shape, total = _settings(quality, spp, work_shape)
     seed = int(seed)
     if seed < 0:
@@ -252,7 +251,7 @@ def render_reference_tiled(scene, *, quality="default", spp=None, seed=0, work_s
                 tiles[k] = render_tile(scene, window, **kw)
                 bar.update(1)
         else:
-            from distributed import as_completed
+            from distributed import as_completed  # deferred: distributed, only cluster runs need it
 
             # the key names the task on the dashboard; the options' digest keeps two variants of a scene apart
             opts = hashlib.sha256(json.dumps(xml, sort_keys=True).encode()).hexdigest()[:8]

@@ -25,7 +25,7 @@ def variant():
     global _VARIANT
     if _VARIANT is not None:
         return _VARIANT
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     forced = os.environ.get("DCM_BENCH_MITSUBA_VARIANT")
     if forced:
@@ -36,7 +36,7 @@ def variant():
     else:
         chosen = "scalar_rgb"
         try:
-            import drjit as dr
+            import drjit as dr  # deferred: drjit, only rendering needs it
 
             if "llvm_ad_rgb" in mi.variants() and dr.has_backend(dr.JitBackend.LLVM):
                 if tuple(dr.detail.llvm_version()) >= _MIN_LLVM:
@@ -50,6 +50,6 @@ def variant():
 
 def renderer_version(name=None):
     """E.g. ``'mitsuba 3.9.1 llvm_ad_rgb'``: of the variant ``name``, by default the one :func:`variant` selects."""
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     return f"mitsuba {mi.__version__} {name or variant()}"

@@ -183,7 +183,7 @@ class _FileResolver:
 
 
 def _parse(mi, path, defines, variant):
-    import mitsuba.parser as P
+    import mitsuba.parser as P  # deferred: mitsuba, only rendering needs it
 
     cfg = P.ParserConfig(variant)
     cfg.merge_equivalent = False
@@ -300,7 +300,7 @@ def xml_sensor(desc, work_shape, *, sampler="ldsampler", crop=None):
 
     ``crop``, a ``(row, col, rows, cols)`` window of the work image, renders only those pixels (a tile).
     """
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     h, w = (int(x) for x in work_shape)
     W, H, cw, ch, ox, oy = desc.film_geometry
@@ -392,7 +392,7 @@ def load_xml(path, *, work_shape=None, pixels=None, sensor=None, defines=None):
     if not path.is_file():
         raise SceneError(f"scene file {path} does not exist")
     var = variant()
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: mitsuba, only rendering needs it
 
     defines = parse_defines(defines.items() if isinstance(defines, dict) else defines)
     index = 0 if sensor is None else int(sensor)
