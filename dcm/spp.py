@@ -21,7 +21,8 @@ The rule:
 3. every later step's allowance of pixel-passes is split: a share
    ``edge_share`` goes to the pixels of edge blocks, evenly (the ones with
    fewest passes first), the rest to every pixel in proportion to its
-   half-buffer error estimate (Cycles' formula, as ``adaptive-spp``);
+   half-buffer error estimate (Cycles' formula, as ``adaptive-spp``) to
+   the power ``error_power``;
    what one part cannot place (its pixels are at K passes) goes to the
    other, then evenly to every pixel, so the budget is spent to the pass.
 
@@ -181,6 +182,9 @@ class DCMSppSampler(Sampler):
     contrast : bool
         Use the corner-contrast test (default True); lines and ids are used
         whenever the oracle has them.
+    error_power : float
+        The passes not given to edges go in proportion to the error
+        estimate to this power (default 1; 0: evenly).
     max_passes : int, optional
         Most passes of one pixel; default the oracle's ``n_passes``.
 
@@ -201,6 +205,7 @@ class DCMSppSampler(Sampler):
         "tc": Param(0.05, number(min=0)),
         "abs_tc": Param(0.03, number(min=0)),
         "contrast": Param(True, flag()),
+        "error_power": Param(1.0, number(min=0)),
         "max_passes": Param(None, integer(min=1, optional=True)),
     }
 
@@ -320,7 +325,7 @@ class DCMSppSampler(Sampler):
         err = self._error()
         finite = np.isfinite(err)
         w = np.where(finite, err, err[finite].max() if finite.any() else 1.0)
-        w = np.maximum(w, 1e-3 * max(float(np.median(w)), 1e-12))
+        w = np.maximum(w, 1e-3 * max(float(np.median(w)), 1e-12)) ** float(self.config["error_power"])
         rest = allowance - int(add.sum())
         add += _water_fill(count + add, w, rest, K)
         rest = allowance - int(add.sum())
