@@ -159,8 +159,17 @@ def test_sampler_bound_to_stack_oracle_sees_only_pass_values(name):
     assert counts == (oracle.n_evaluated, oracle.n_requests, oracle.n_samples)
     assert img.dtype == np.float32 and np.isfinite(img).all()
     s.run_to(oracle.n_pixels)
-    # uniform-spp counts its own passes (not the oracle's default confidence): every pixel once is one pass.
-    np.testing.assert_array_equal(s.reconstruct(), stack.mean_of(1 if s.needs_renderer else 2))
+    img = s.reconstruct()
+    if s.needs_renderer:
+        # A spp sampler counts its own passes (not the oracle's default confidence): each pixel is the mean of
+        # the passes it paid for, however many the sampler gave it.
+        rows, cols = all_pixels((21, 17))
+        k = (oracle.samples_at(rows, cols) // oracle.spp_per_pass).reshape(21, 17)
+        assert (k >= 1).all()
+        want = np.stack([stack.mean_of(int(c)) for c in range(1, stack.n_passes + 1)])[k - 1, *np.indices(k.shape)]
+        np.testing.assert_array_equal(img, want)
+    else:
+        np.testing.assert_array_equal(img, stack.mean_of(2))
     assert not np.array_equal(s.reconstruct(), truth)
     np.testing.assert_array_equal(oracle.mask, np.ones((21, 17), bool))
 
