@@ -92,42 +92,12 @@ import numpy as np
 from scipy import ndimage
 
 from oracle.params import Param, choice, flag, integer, number
+from oracle.passes import ERRORS, PassLedger, pass_image, pixel_error, samples_per_pass
 from oracle.protocol import Sampler, SamplerError
-from oracle.reconstruct import linear_fill
 
 from .stratified import stratified_order
 
-__all__ = ["pixel_error", "grow_mask", "AdaptiveSppSampler"]
-
-ERRORS = ("cycles", "relative")
-
-
-def pixel_error(full, half, *, kind="cycles"):
-    """Per-pixel error estimate from the full and the half-sample mean radiance.
-
-    Parameters
-    ----------
-    full, half : (..., 3) ndarray
-        Mean radiance of all of a pixel's passes, and of its even-indexed half.
-    kind : {'cycles', 'relative'}
-        See the module docstring.
-
-    Returns
-    -------
-    error : (...) float32 ndarray
-    """
-    if kind not in ERRORS:
-        raise SamplerError(f"error must be one of {', '.join(ERRORS)}, got {kind!r}")
-    full = np.asarray(full, np.float64)
-    diff = np.abs(full - np.asarray(half, np.float64)).sum(axis=-1)
-    s = full.sum(axis=-1)
-    if kind == "cycles":
-        # Cycles: R+G+B above 1 is highly exposed and needs fewer samples; below it, sqrt.
-        s = np.where(s < 1.0, np.sqrt(np.maximum(s, 0.0)), s)
-    else:
-        s = np.abs(s)
-    return (diff / (1e-4 + s)).astype(np.float32)
-
+__all__ = ["grow_mask", "AdaptiveSppSampler"]
 
 def grow_mask(mask, *, dilation=1, tile=0):
     """Dilate a boolean mask by a square of radius ``dilation``, then grow it to whole ``tile x tile`` blocks.
@@ -229,10 +199,10 @@ class AdaptiveSppSampler(Sampler):
         H, W = self.shape
         self._order, _ = stratified_order(self.shape, self.rng)
         self._pos = 0
-        self._count = np.zeros(H * W, np.int64)     # passes per pixel
-        self._n_half = np.zeros(H * W, np.int64)    # of which even-indexed (the half estimate)
-        self._sum = np.zeros((H * W, 3), np.float64)
-        self._sum_half = np.zeros((H * W, 3), np.float64)
+        self._ledger = PassLedger(H * W, W)
+        # The ledger's arrays under the names the rest of the sampler reads (the same arrays, updated in place).
+        self._count, self._n_half = self._ledger.count, self._ledger.n_half
+        self._sum, self._sum_half = self._ledger.sum, self._ledger.sum_half
         self._error = np.full(H * W, np.inf, np.float32)
         self._active = np.zeros(H * W, bool)
         self._passes_done = 0
@@ -249,22 +219,7 @@ class AdaptiveSppSampler(Sampler):
             self._sum[flat] = rgb
             self._count[flat] = 1
             return
-        half_target = (target + 1) // 2  # passes 0, 2, 4, ... below target
-        mid = self._count[flat] + np.maximum(0, half_target - self._n_half[flat])
-        mid = np.maximum(mid, 1)
-        for goal, to_half in ((mid, True), (target, False)):
-            step = goal > self._count[flat]
-            if not step.any():
-                continue
-            f = flat[step]
-            g = goal[step]
-            rgb, _ = self.oracle.evaluate(rows[step], cols[step], confidence=g)
-            new_sum = rgb.astype(np.float64) * g[:, None]
-            if to_half:
-                self._sum_half[f] += new_sum - self._sum[f]
-                self._n_half[f] += g - self._count[f]
-            self._sum[f] = new_sum
-            self._count[f] = g
+        self._ledger.bring_to(self.oracle, flat, target)
 
     def _update_error(self, flat):
         ok = self._n_half[flat] > 0
@@ -320,10 +275,7 @@ class AdaptiveSppSampler(Sampler):
                                   f"of the pixels are above threshold {self.threshold:g} (dilated)")
 
     def _samples_per_pass(self):
-        n = getattr(self.oracle, "spp_per_pass", None)
-        if n is None:
-            n = getattr(self.oracle, "spp", 1)
-        return int(n)
+        return samples_per_pass(self.oracle)
 
     def _adaptive_passes(self, allowance):
         """Passes over the running pixels until none is left or ``allowance`` pixel-passes are spent."""
@@ -354,15 +306,7 @@ class AdaptiveSppSampler(Sampler):
             self.n_adaptive_passes += 1
 
     def _reconstruct(self):
-        H, W = self.shape
-        if self._pos == 0:
-            return np.zeros((H, W, 3), np.float32)
-        if self._pos < self._order.size:
-            flat = self._order[:self._pos]
-            rows, cols = np.divmod(flat, W)
-            return linear_fill(rows, cols, self.oracle.recall(rows, cols), self.shape)
-        rows, cols = np.divmod(np.arange(H * W), W)
-        return self.oracle.recall(rows, cols).reshape(H, W, 3)
+        return pass_image(self.oracle, self._order, self._pos, self.shape)
 
     # -- free read-outs -----------------------------------------------------------------------
     @property

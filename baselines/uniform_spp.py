@@ -46,8 +46,8 @@ from __future__ import annotations
 import numpy as np
 
 from oracle.params import Param, integer
+from oracle.passes import pass_image, samples_per_pass
 from oracle.protocol import Sampler, SamplerError
-from oracle.reconstruct import linear_fill
 
 from .stratified import stratified_order
 
@@ -141,10 +141,7 @@ class UniformSppSampler(Sampler):
         return self._spent
 
     def _samples_per_pass(self):
-        n = getattr(self.oracle, "spp_per_pass", None)
-        if n is None:
-            n = getattr(self.oracle, "spp", 1)
-        return max(1, int(n))
+        return samples_per_pass(self.oracle)
 
     def _step(self, max_evals):
         allowance = min(int(max_evals), self.n_full * self._n - self._spent)
@@ -164,11 +161,4 @@ class UniformSppSampler(Sampler):
                 self.stage_marks["one_pass_everywhere"] = int(self.oracle.n_evaluated)
 
     def _reconstruct(self):
-        H, W = self.shape
-        if self._spent == 0:
-            return np.zeros((H, W, 3), np.float32)
-        if self._spent < self._n:
-            rows, cols = np.divmod(self._order[:self._spent], W)
-            return linear_fill(rows, cols, self.oracle.recall(rows, cols), self.shape)
-        rows, cols = np.divmod(np.arange(H * W), W)
-        return self.oracle.recall(rows, cols).reshape(H, W, 3)
+        return pass_image(self.oracle, self._order, self._spent, self.shape)

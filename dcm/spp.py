@@ -35,8 +35,8 @@ from __future__ import annotations
 import numpy as np
 
 from oracle.params import Param, flag, integer, number
+from oracle.passes import PassLedger, half_buffer_error, pass_image, samples_per_pass
 from oracle.protocol import Sampler, SamplerError
-from oracle.reconstruct import linear_fill
 from oracle.stats import LUMA_709_F64
 
 from .blocks import elementary_level
@@ -225,51 +225,27 @@ class DCMSppSampler(Sampler):
         n = H * W
         self._order = self.rng.permutation(n)
         self._pos = 0
-        self._count = np.zeros(n, np.int64)
-        self._n_half = np.zeros(n, np.int64)
-        self._sum = np.zeros((n, 3), np.float64)
-        self._sum_half = np.zeros((n, 3), np.float64)
+        self._ledger = PassLedger(n, W)
+        # The ledger's arrays under the names the rest of the sampler reads (the same arrays, updated in place).
+        self._count, self._n_half = self._ledger.count, self._ledger.n_half
+        self._sum, self._sum_half = self._ledger.sum, self._ledger.sum_half
         self._ids = np.zeros(n, np.int64)
         self._got_ids = False
         self.edge = None  # (H, W) bool, set once the base passes are everywhere
 
     # -- evaluation (as adaptive-spp: even-indexed passes make the half estimate) ----------------
     def _bring_to(self, flat, target):
-        W = self.shape[1]
-        rows, cols = np.divmod(flat, W)
-        half_target = (target + 1) // 2
-        mid = np.maximum(self._count[flat] + np.maximum(0, half_target - self._n_half[flat]), 1)
-        for goal, to_half in ((mid, True), (target, False)):
-            step = goal > self._count[flat]
-            if not step.any():
-                continue
-            f, g = flat[step], goal[step]
-            rgb, ids = self.oracle.evaluate(rows[step], cols[step], confidence=g)
-            if ids is not None:
-                self._ids[f] = ids
-                self._got_ids = True
-            new_sum = rgb.astype(np.float64) * g[:, None]
-            if to_half:
-                self._sum_half[f] += new_sum - self._sum[f]
-                self._n_half[f] += g - self._count[f]
-            self._sum[f] = new_sum
-            self._count[f] = g
+        if self._ledger.bring_to(self.oracle, flat, target, ids_out=self._ids):
+            self._got_ids = True
 
     def _per_pass(self):
-        n = getattr(self.oracle, "spp_per_pass", None)
-        if n is None:
-            n = getattr(self.oracle, "spp", 1)
-        return max(1, int(n))
+        return samples_per_pass(self.oracle)
 
     def _error(self):
         ok = self._n_half > 0
         full = self._sum / np.maximum(self._count, 1)[:, None]
         half = self._sum_half / np.maximum(self._n_half, 1)[:, None]
-        diff = np.abs(full - half).sum(axis=1)
-        s = full.sum(axis=1)
-        s = np.where(s < 1.0, np.sqrt(np.maximum(s, 0.0)), s)
-        e = diff / (1e-4 + s)
-        return np.where(ok, e, np.inf)
+        return np.where(ok, half_buffer_error(full, half), np.inf)
 
     # -- the plugin's part --------------------------------------------------------------------
     def step(self, max_evals):
@@ -336,15 +312,7 @@ class DCMSppSampler(Sampler):
             self._bring_to(flat, count[flat] + add[flat])
 
     def _reconstruct(self):
-        H, W = self.shape
-        if self._pos == 0:
-            return np.zeros((H, W, 3), np.float32)
-        if self._pos < self._order.size:
-            flat = self._order[:self._pos]
-            rows, cols = np.divmod(flat, W)
-            return linear_fill(rows, cols, self.oracle.recall(rows, cols), self.shape)
-        rows, cols = np.divmod(np.arange(H * W), W)
-        return self.oracle.recall(rows, cols).reshape(H, W, 3)
+        return pass_image(self.oracle, self._order, self._pos, self.shape)
 
     # -- free read-outs -----------------------------------------------------------------------
     @property

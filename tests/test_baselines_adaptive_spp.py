@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from baselines.adaptive_spp import AdaptiveSppSampler, grow_mask, pixel_error
+from baselines.adaptive_spp import AdaptiveSppSampler, grow_mask
+from oracle.passes import pixel_error
 from bench.run import registry
 from bench.measure.metrics import relmse
 from oracle import PixelOracle, SamplerError
