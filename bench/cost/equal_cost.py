@@ -72,6 +72,7 @@ from oracle.rendering.scenes import resolve_quality
 from bench.cost.equal_cost_table import ALLPIXEL, PEERS, allpixel_column, is_denoised, write_tables
 from bench.measure.metrics import HIGHER_IS_BETTER, compute_metrics, rel_l1, rel_l2
 from bench.run import registry
+from bench.run.single import spend_samples
 from bench.run.sources import DEFAULT_SCALE, output_image, reference_floor
 from bench.run.stacks import get_stack, stack_key
 from bench.show import plots
@@ -299,21 +300,9 @@ def _sampler_rows(stack, spec, seed, ctx):
         sampler_s = time.perf_counter() - t_start - oracle.time_s
         for b in ctx["budgets"]:
             target = int(round(b * n * H * W))
-            # Samplers that spend passes on pixels they already have (adaptive-spp) read it as their limit.
-            oracle.sample_budget = target
+            # Samplers that spend passes on pixels they already have (adaptive-spp) read the budget as their limit.
             o0, t0 = oracle.time_s, time.perf_counter()
-            idle = 0
-            while not sampler.finished:
-                k = (target - oracle.n_samples) // bound
-                if k <= 0:
-                    break
-                spent_before = oracle.n_samples
-                if sampler.step(k) == 0 and oracle.n_samples == spent_before:
-                    idle += 1
-                    if idle >= 8:
-                        break
-                else:
-                    idle = 0
+            spend_samples(sampler, oracle, target, unit=bound)
             sampler_s += time.perf_counter() - t0 - (oracle.time_s - o0)
             t0 = time.perf_counter()
             work = sampler.reconstruct()

@@ -446,30 +446,32 @@ def make_sampler(spec):
 
 def base_sampler(sampler):
     """The sampler that chooses the pixels, under any ``+reconstructor`` and ``+denoiser`` wrappers."""
-    while isinstance(sampler, (ComposedSampler, DenoisedSampler)):
+    while isinstance(sampler, _Stage):
         sampler = sampler.inner
     return sampler
 
 
-class ComposedSampler(Sampler):
-    """``sampler+reconstructor``: the inner sampler chooses pixels, the reconstructor rebuilds the image.
+class _Stage(Sampler):
+    """A stage after a sampler (``+reconstructor``, ``+denoiser``): the inner sampler is bound, stepped and asked.
 
-    The inner sampler's :meth:`Sampler.sample_set` gives the pixels, and
-    their values come from :meth:`PixelOracle.recall`, so reconstruction
-    evaluates nothing.
+    Subclasses give the stage's own ``_reconstruct`` (and may check the
+    oracle in ``_check_oracle`` before the inner sampler is bound).
     """
 
     params: dict = {}
 
-    def __init__(self, inner, reconstructor):
+    def __init__(self, inner, stage_name):
         super().__init__()
         self.inner = inner
-        self.reconstructor = reconstructor
-        self.name = f"{inner.name}+{reconstructor.name}"
+        self.name = f"{inner.name}+{stage_name}"
         self.needs_ids = inner.needs_ids
         self.needs_lines = inner.needs_lines
 
+    def _check_oracle(self):
+        pass
+
     def _setup(self):
+        self._check_oracle()
         self.inner.bind(self.oracle, seed=self.seed)
         self.notes = self.inner.notes
         self.stage_marks = self.inner.stage_marks
@@ -485,6 +487,22 @@ class ComposedSampler(Sampler):
         self.inner.step(max_evals)
         self.finished = self.inner.finished
 
+    def sample_set(self):
+        return self.inner.sample_set()
+
+
+class ComposedSampler(_Stage):
+    """``sampler+reconstructor``: the inner sampler chooses pixels, the reconstructor rebuilds the image.
+
+    The inner sampler's :meth:`Sampler.sample_set` gives the pixels, and
+    their values come from :meth:`PixelOracle.recall`, so reconstruction
+    evaluates nothing.
+    """
+
+    def __init__(self, inner, reconstructor):
+        super().__init__(inner, reconstructor.name)
+        self.reconstructor = reconstructor
+
     def _reconstruct(self):
         rows, cols = self.inner.sample_set()
         if len(rows) == 0:
@@ -492,11 +510,8 @@ class ComposedSampler(Sampler):
         values = self.oracle.recall(rows, cols)
         return self.reconstructor(rows, cols, values, self.shape)
 
-    def sample_set(self):
-        return self.inner.sample_set()
 
-
-class DenoisedSampler(Sampler):
+class DenoisedSampler(_Stage):
     """``source+denoiser``: any sampler (or ``sampler+reconstructor``) whose image a denoiser cleans.
 
     The inner sampler chooses and evaluates the pixels; :meth:`reconstruct`
@@ -517,15 +532,9 @@ class DenoisedSampler(Sampler):
         ``reconstruct_s``.
     """
 
-    params: dict = {}
-
     def __init__(self, inner, denoiser):
-        super().__init__()
-        self.inner = inner
+        super().__init__(inner, denoiser.name)
         self.denoiser = denoiser
-        self.name = f"{inner.name}+{denoiser.name}"
-        self.needs_ids = inner.needs_ids
-        self.needs_lines = inner.needs_lines
         self.needs_renderer = base_sampler(inner).needs_renderer
         self.denoise_s = None
 
@@ -538,24 +547,12 @@ class DenoisedSampler(Sampler):
                 return stage
         return None
 
-    def _setup(self):
+    def _check_oracle(self):
         if self.denoiser.aux and not getattr(self.oracle, "has_aux", False):
             raise SamplerError(
                 f"{self.denoiser.name} uses {' and '.join(self.denoiser.aux)} images, which come from a renderer's "
                 f"passes, and this {type(self.oracle).__name__} has none (a converged reference, a photograph or "
                 "a stack rendered without them); use aux=none")
-        self.inner.bind(self.oracle, seed=self.seed)
-        self.notes = self.inner.notes
-        self.stage_marks = self.inner.stage_marks
-
-    def step(self, max_evals):
-        # The inner sampler says when it is finished (uniform-spp goes on after every pixel has one pass).
-        spent = self.inner.step(max_evals)
-        self.finished = self.inner.finished
-        return spent
-
-    def _step(self, max_evals):  # pragma: no cover - step() above drives the inner sampler
-        self.inner.step(max_evals)
 
     def _aux_images(self):
         given = {}
@@ -581,9 +578,6 @@ class DenoisedSampler(Sampler):
         out = self.denoiser.denoise(color, **self._aux_images())
         self.denoise_s = self.denoiser.last_s
         return out
-
-    def sample_set(self):
-        return self.inner.sample_set()
 
 
 def _summary(obj):

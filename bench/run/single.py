@@ -23,7 +23,7 @@ from bench.run import registry
 from bench.run.sources import output_image, scale_of
 from bench.store.results import COLUMNS
 
-__all__ = ["run_one"]
+__all__ = ["run_one", "spend_samples"]
 
 
 def _params_json(spec):
@@ -52,13 +52,25 @@ def _stage_of(sampler):
     return ""
 
 
-def _spend_samples(sampler, oracle, target):
-    """Step a spp peer until it has spent ``target`` samples (the oracle's ``sample_budget``) or stops."""
+def spend_samples(sampler, oracle, target, *, unit=None):
+    """Step ``sampler`` until it has spent ``target`` samples (the oracle's ``sample_budget``) or stops.
+
+    Parameters
+    ----------
+    sampler : Sampler
+        Bound to ``oracle``.
+    oracle : NoisyStackOracle or LiveMitsubaOracle
+    target : int
+        Samples.
+    unit : int, optional
+        The most samples one unit of ``step(k)`` can cost, so ``k`` never
+        overshoots ``target``; default one pass (``oracle.spp_per_pass``).
+    """
     oracle.sample_budget = int(target)
-    n = max(1, int(oracle.spp_per_pass))
+    n = max(1, int(oracle.spp_per_pass if unit is None else unit))
     idle = 0
     while not sampler.finished:
-        k = (target - oracle.n_samples) // n  # pixel-passes still affordable
+        k = (target - oracle.n_samples) // n  # units still affordable
         if k <= 0:
             break
         before = oracle.n_samples
@@ -159,7 +171,7 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
             if full_samples is None:
                 sampler.run_to(target)
             else:
-                _spend_samples(sampler, oracle, int(round(pct / 100 * full_samples)))
+                spend_samples(sampler, oracle, int(round(pct / 100 * full_samples)))
             d_oracle = oracle.time_s - o0
             sampler_s += time.perf_counter() - t0 - d_oracle
             oracle_s += d_oracle
