@@ -20,7 +20,7 @@ import numpy as np
 
 from oracle.noisy import NoisyStackOracle
 
-from bench.cost.equal_cost import get_stack
+from bench.run.stacks import get_stack
 from bench.run import registry
 
 __all__ = ["passes_by_band", "main"]

@@ -229,6 +229,19 @@ def make_box_scene(height=12, width=16):
     }
 
 
+def write_sphere_xml(folder, integrator, name):
+    """A 30x30 Mitsuba XML scene, a diffuse sphere under a constant sky, with ``integrator`` (an XML element)."""
+    p = folder / name
+    p.write_text(
+        "<scene version='3.0.0'><sensor type='perspective'><transform name='to_world'><lookat origin='0, 0, -6' "
+        "target='0, 0, 0' up='0, 1, 0'/></transform><film type='hdrfilm'><integer name='width' value='30'/>"
+        "<integer name='height' value='30'/><rfilter type='box'/></film></sensor>" + integrator +
+        "<emitter type='constant'><rgb name='radiance' value='1, 1, 1'/></emitter>"
+        "<shape type='sphere'><float name='radius' value='1.5'/><bsdf type='diffuse'>"
+        "<rgb name='reflectance' value='0.2, 0.4, 0.6'/></bsdf></shape></scene>")
+    return p
+
+
 @pytest.fixture(scope="session")
 def scene_like():
     """:func:`make_scene_like`: a Reference with a background, a rectangle, a disc, ids and lines."""

@@ -5,8 +5,9 @@ import json
 import mitsuba as mi
 import numpy as np
 import pytest
+from conftest import write_sphere_xml
 
-from bench.cost.equal_cost import get_stack, stack_key
+from bench.run.stacks import get_stack, stack_key
 from oracle import OracleError, PixelOracle
 from oracle.errors import InvalidReference
 from oracle.io.cache import cache_paths
@@ -247,24 +248,12 @@ def test_colour_passes_are_bit_identical_with_and_without_aovs(cornell_stack):
         np.testing.assert_array_equal(cornell_stack.normal[k], both[..., -3:])
 
 
-def _xml(tmp_path, integrator, name):
-    p = tmp_path / name
-    p.write_text(
-        "<scene version='3.0.0'><sensor type='perspective'><transform name='to_world'><lookat origin='0, 0, -6' "
-        "target='0, 0, 0' up='0, 1, 0'/></transform><film type='hdrfilm'><integer name='width' value='30'/>"
-        "<integer name='height' value='30'/><rfilter type='box'/></film></sensor>" + integrator +
-        "<emitter type='constant'><rgb name='radiance' value='1, 1, 1'/></emitter>"
-        "<shape type='sphere'><float name='radius' value='1.5'/><bsdf type='diffuse'>"
-        "<rgb name='reflectance' value='0.2, 0.4, 0.6'/></bsdf></shape></scene>")
-    return p
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["<integrator type='path'/>",
                                         "<integrator type='aov'><string name='aovs' value='dd.y:depth'/>"
                                         "<integrator type='path'/></integrator>"], ids=["path", "aov-of-path"])
 def test_xml_scene_passes_carry_albedo_and_normal(tmp_path, integrator):
-    path = _xml(tmp_path, integrator, "s.xml")
+    path = write_sphere_xml(tmp_path, integrator, "s.xml")
     s = render_stack(str(path), quality="ci", work_shape=(30, 30), passes=2, spp_per_pass=4, reference_spp=4,
                      cache_dir=tmp_path / "refs", progress=False)
     assert s.has_aux
@@ -278,7 +267,7 @@ def test_xml_scene_passes_carry_albedo_and_normal(tmp_path, integrator):
 
 @pytest.mark.slow
 def test_xml_scene_whose_integrator_gives_no_aovs_is_colour_only_with_one_note(tmp_path, capfd):
-    path = _xml(tmp_path, "<integrator type='ptracer'/>", "pt.xml")
+    path = write_sphere_xml(tmp_path, "<integrator type='ptracer'/>", "pt.xml")
     mscene, _, integ, _, _ = scene_parts(str(path), quality="ci", work_shape=(30, 30))
     aov, why = aux_integrator(integ)
     assert aov is None and "cannot wrap" in why

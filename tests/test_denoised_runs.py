@@ -12,6 +12,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import write_sphere_xml
 from test_runner import tiny_reference, write_exr
 
 from bench.cli import main
@@ -241,24 +242,12 @@ def test_timing_times_both_peers_denoised_with_the_denoise_time_included(tmp_pat
 
 
 # -- real renders: a scene whose integrator gives no albedo or normal ------------------------------------------
-def _xml(tmp_path, integrator, name):
-    p = tmp_path / name
-    p.write_text(
-        "<scene version='3.0.0'><sensor type='perspective'><transform name='to_world'><lookat origin='0, 0, -6' "
-        "target='0, 0, 0' up='0, 1, 0'/></transform><film type='hdrfilm'><integer name='width' value='30'/>"
-        "<integer name='height' value='30'/><rfilter type='box'/></film></sensor>" + integrator +
-        "<emitter type='constant'><rgb name='radiance' value='1, 1, 1'/></emitter>"
-        "<shape type='sphere'><float name='radius' value='1.5'/><bsdf type='diffuse'>"
-        "<rgb name='reflectance' value='0.2, 0.4, 0.6'/></bsdf></shape></scene>")
-    return p
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("integrator, has_aux", [("path", True), ("ptracer", False)])
 def test_equal_cost_on_rendered_stacks_denoises_with_aux_only_where_the_render_has_it(tmp_path, integrator, has_aux):
     from oracle.rendering.stack import render_stack
 
-    path = _xml(tmp_path, f"<integrator type='{integrator}'/>", f"{integrator}.xml")
+    path = write_sphere_xml(tmp_path, f"<integrator type='{integrator}'/>", f"{integrator}.xml")
     stack = render_stack(str(path), quality="ci", work_shape=(30, 30), passes=2, spp_per_pass=4, reference_spp=8,
                          cache_dir=tmp_path / "refs", progress=False)
     assert stack.has_aux == has_aux
@@ -280,7 +269,7 @@ def test_equal_cost_on_rendered_stacks_denoises_with_aux_only_where_the_render_h
 
 @pytest.mark.slow
 def test_timing_refuses_aux_on_a_scene_without_aovs_before_timing_anything(tmp_path, capsys):
-    path = _xml(tmp_path, "<integrator type='ptracer'/>", "pt.xml")
+    path = write_sphere_xml(tmp_path, "<integrator type='ptracer'/>", "pt.xml")
     line = _one_line_error(capsys, ["timing", "--scene", str(path), "--quality", "ci", "--spp", "4",
                                     "--denoise", "oidn[aux=albedo+normal]", "-o", str(tmp_path / "t")])
     assert "oidn uses albedo and normal images and Mitsuba's aov integrator cannot wrap" in line
