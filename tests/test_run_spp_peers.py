@@ -10,7 +10,7 @@ import json
 
 import numpy as np
 import pytest
-from test_aux import _xml
+from conftest import write_sphere_xml
 from test_runner import tiny_reference
 
 from bench.cli import main
@@ -140,7 +140,7 @@ def test_an_in_memory_reference_has_no_renderer_either(tmp_path):
 
 @pytest.mark.slow
 def test_an_xml_scene_gets_its_passes_and_their_albedo_and_normal(tmp_path, capsys):
-    xml = _xml(tmp_path, "<integrator type='path'/>", "s.xml")
+    xml = write_sphere_xml(tmp_path, "<integrator type='path'/>", "s.xml")
     out = tmp_path / "o"
     assert main(["run", "--scene", str(xml), "--size", "30x30", "--quality", "ci", "--checkpoints", "50,100",
                  "--sampler", "uniform-spp+oidn[aux=albedo+normal]", "--sampler", "uniform-spp", "-o", str(out),
@@ -149,7 +149,7 @@ def test_an_xml_scene_gets_its_passes_and_their_albedo_and_normal(tmp_path, caps
     assert all(r["status"] == "ok" for r in rows.values())
     assert rows[("uniform-spp", 100.0)]["n_samples"] == 16 * 900 and rows[("uniform-spp", 50.0)]["n_samples"] == 8 * 900
     # A path tracer without AOVs (ptracer): aux is refused once its passes say so, before any row.
-    pt = _xml(tmp_path, "<integrator type='ptracer'/>", "pt.xml")
+    pt = write_sphere_xml(tmp_path, "<integrator type='ptracer'/>", "pt.xml")
     capsys.readouterr()
     assert main(["run", "--scene", str(pt), "--size", "30x30", "--quality", "ci", "--checkpoints", "50",
                  "--sampler", "uniform-spp+oidn[aux=albedo+normal]", "-o", str(tmp_path / "o2"), "--no-report"]) == 2
