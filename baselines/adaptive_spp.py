@@ -75,6 +75,15 @@ Where the talk, Cycles and the PR differ, and what this peer does
   oracle's ``samples_remaining``), and a pass that does not fit goes to the
   running pixels of highest error first, so an equal-cost budget is met
   exactly.
+- *Spending a budget.* Both renderers stop once every pixel is below the
+  threshold, so at equal samples a threshold that converges early leaves
+  samples unspent (``dcm-bench run``'s "spent" share says how many).
+  ``spend=True`` is what a user with a sample budget does instead of
+  guessing a lower threshold: when no pixel is running and samples remain,
+  the threshold is halved (or set to half the highest error left, if that
+  is lower) and every pixel still above it resumes, dilated as before,
+  until the budget is spent or every pixel is at ``max_passes`` or has a
+  zero estimate. Default False, the renderers' behaviour.
 - *The first pass.* Renderers render all pixels at once. To fit the
   progressive ``step(max_evals)`` contract, the first ``min_passes`` are
   given in the hierarchically stratified order of
@@ -151,6 +160,10 @@ class AdaptiveSppSampler(Sampler):
         Keep whole ``tile x tile`` blocks running (0, default: no tiles).
     error : {'cycles', 'relative'}
         The error estimate (module docstring).
+    spend : bool
+        Lower the threshold and resume when every pixel has stopped and
+        samples remain, so a budget is spent (module docstring); default
+        False (the renderers stop).
 
     Notes
     -----
@@ -171,6 +184,7 @@ class AdaptiveSppSampler(Sampler):
         "dilation": Param(1, integer(min=0)),
         "tile": Param(0, integer(min=0)),
         "error": Param("cycles", choice(*ERRORS)),
+        "spend": Param(False, flag()),
     }
 
     # -- set-up ------------------------------------------------------------------------
@@ -208,6 +222,8 @@ class AdaptiveSppSampler(Sampler):
         self._passes_done = 0
         self._first_active = 0
         self.n_adaptive_passes = 0
+        self.n_lowered = 0
+        self._spend_note = None
 
     # -- evaluation ----------------------------------------------------------------------
     def _bring_to(self, flat, target):
@@ -244,7 +260,30 @@ class AdaptiveSppSampler(Sampler):
         return spent
 
     def _done(self):
-        return self._pos >= self._order.size and not self._active.any()
+        return self._pos >= self._order.size and not self._active.any() and not self._resumable().any()
+
+    def _resumable(self):
+        """Pixels ``spend`` could resume: below ``max_passes``, with a nonzero estimate (none without ``spend``)."""
+        if not (self.config["spend"] and self.noisy):
+            return np.zeros(0, bool)
+        return (self._count < self.max_passes) & (self._error > 0)
+
+    def _lower_threshold(self):
+        """``spend``: halve the threshold (at most half the highest error left) and resume the pixels above it."""
+        left = self._resumable()
+        if not left.any():
+            return False
+        self.threshold = min(self.threshold / 2.0, float(self._error[left].max()) / 2.0)
+        self._active = self._count < self.max_passes
+        self._refresh_mask()
+        self.n_lowered += 1
+        note = f"spend: threshold lowered {self.n_lowered} times, to {self.threshold:.3g}"
+        if self._spend_note is None:
+            self._spend_note = len(self.notes)
+            self.notes.append(note)
+        else:
+            self.notes[self._spend_note] = note
+        return True
 
     def _step(self, max_evals):
         if self._pos < self._order.size:
@@ -280,7 +319,7 @@ class AdaptiveSppSampler(Sampler):
     def _adaptive_passes(self, allowance):
         """Passes over the running pixels until none is left or ``allowance`` pixel-passes are spent."""
         per = self._samples_per_pass()
-        while self._active.any() and allowance > 0:
+        while allowance > 0 and (self._active.any() or self._lower_threshold()):
             left = self.oracle.samples_remaining
             cap = allowance if left is None else min(allowance, left // max(per, 1))
             if cap <= 0:

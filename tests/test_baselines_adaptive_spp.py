@@ -108,6 +108,48 @@ def test_beats_uniform_spp_in_relmse_at_equal_samples(budget_passes):
     assert adaptive < 0.8 * uniform
 
 
+def test_spend_lowers_the_threshold_until_the_budget_is_spent():
+    # Low noise everywhere: the renderers' rule stops at 2 passes (the test above); spend=true goes on to the budget.
+    stack, _ = noisy_stack(sigma_left=0.001, sigma_right=0.001)
+    H, W = stack.shape
+    budget = 6 * stack.spp_per_pass * H * W
+    s, oracle = run(stack, "adaptive-spp[spend=true]", budget_samples=budget)
+    assert oracle.n_samples == budget and not s.finished
+    assert s.n_lowered >= 1 and s.threshold < 0.05 and any("threshold lowered" in n for n in s.notes)
+    # Equal noise everywhere: the passes end nearly even (the estimates themselves are noisy, so not exactly).
+    assert s.passes.mean() == 6 and np.mean(np.abs(s.passes - 6) <= 1) > 0.8
+
+
+def test_spend_keeps_the_passes_where_the_variance_is():
+    stack, _ = noisy_stack()
+    H, W = stack.shape
+    budget = 12 * stack.spp_per_pass * H * W  # the noisy half stops at 16 passes, the plain sampler near 9.4
+    plain, o_plain = run(stack, "adaptive-spp[threshold=0.05]", budget_samples=budget)
+    spent, o_spent = run(stack, "adaptive-spp[threshold=0.05,spend=true]", budget_samples=budget)
+    assert o_plain.n_samples < budget and o_spent.n_samples == budget
+    # Until the plain sampler stops, both take the same passes; the rest still goes mostly to the noisy half.
+    assert (spent.passes >= plain.passes).all()
+    left, right = spent.passes[:, : W // 2], spent.passes[:, W // 2 + 1:]
+    assert left.mean() > 2 * right.mean()
+    assert relmse(stack.reference, spent.reconstruct()) < relmse(stack.reference, plain.reconstruct())
+
+
+def test_spend_finishes_when_every_pixel_is_at_max_passes():
+    stack, _ = noisy_stack(K=6, sigma_left=0.001, sigma_right=0.001)
+    H, W = stack.shape
+    s, oracle = run(stack, "adaptive-spp[spend=true]", budget_samples=16 * stack.spp_per_pass * H * W)
+    assert s.finished and (s.passes == 6).all()
+    np.testing.assert_array_equal(s.reconstruct(), stack.mean_of(6))
+
+
+def test_spend_stops_on_exact_pixels():
+    # Noise-free passes: every estimate is 0, there is nothing to resume, so it finishes at 2 passes.
+    stack, _ = noisy_stack(sigma_left=0.0, sigma_right=0.0)
+    H, W = stack.shape
+    s, oracle = run(stack, "adaptive-spp[spend=true]", budget_samples=8 * stack.spp_per_pass * H * W)
+    assert s.finished and (s.passes == 2).all() and s.n_lowered == 0
+
+
 def test_partial_pass_goes_to_highest_error_first():
     stack, sigma = noisy_stack()
     H, W = stack.shape

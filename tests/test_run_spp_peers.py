@@ -7,6 +7,7 @@ marked slow; the plan, the seeds and the axis label are known answers.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from bench.measure.metrics import rel_l1
 from bench.run import registry
 from bench.run.runner import run_matrix
 from bench.run.sources import output_image
-from bench.run.stacks import MAX_RUN_PASSES, RUN_PASS_TAG, get_stack, is_spp_peer, run_stack_plan
+from bench.run.stacks import MAX_RUN_PASSES, RUN_HEADROOM, RUN_PASS_TAG, get_stack, is_spp_peer, run_stack_plan
 from bench.score.leaderboard import leaderboard
 from bench.show import plots
 from bench.store.layout import RunLayout
@@ -46,14 +47,15 @@ def test_which_specs_are_spp_peers(spec, peer):
 
 
 @pytest.mark.parametrize("ref_spp, top, plan", [
-    (16, 10, (2, 4)),        # CI: 1.6 spp needed; passes of 4 spp (ldsampler's fewest), at least 2
-    (16, 100, (4, 4)),       # K * n = the reference's 16 spp
-    (1024, 20, (52, 4)),     # default quality to 20%: 204.8 spp in 52 passes of 4
-    (1024, 100, (64, 16)),   # past MAX_RUN_PASSES passes of 4, passes of 16
+    (16, 10, (2, 4)),        # CI: 1.6 spp needed, 3.2 with headroom; passes of 4 spp (ldsampler's fewest), at least 2
+    (16, 100, (8, 4)),       # K * n = twice the reference's 16 spp
+    (1024, 20, (103, 4)),    # default quality to 20%: 204.8 spp, twice that in 103 passes of 4
+    (1024, 100, (128, 16)),  # past MAX_RUN_PASSES passes of 4 (without headroom), passes of 16
 ])
-def test_stack_plan_holds_the_highest_checkpoints_samples(ref_spp, top, plan):
+def test_stack_plan_holds_twice_the_highest_checkpoints_samples(ref_spp, top, plan):
     K, n = run_stack_plan(ref_spp, top)
-    assert (K, n) == plan and K * n >= ref_spp * top / 100 and K <= MAX_RUN_PASSES
+    need = ref_spp * top / 100
+    assert (K, n) == plan and K * n >= RUN_HEADROOM * need and math.ceil(need / n) <= MAX_RUN_PASSES
 
 
 def test_run_passes_share_no_seed_with_the_reference():
@@ -62,7 +64,7 @@ def test_run_passes_share_no_seed_with_the_reference():
     for seed in (0, 7):
         ref_seeds = {derive_seed(seed, h, k) for h in (0, 1) for k in range(len(spp_passes(512)) + 1)}
         assert {derive_seed(seed, 0), derive_seed(seed, 1)} <= ref_seeds
-        assert not ref_seeds & {derive_seed(seed, RUN_PASS_TAG, k) for k in range(MAX_RUN_PASSES)}
+        assert not ref_seeds & {derive_seed(seed, RUN_PASS_TAG, k) for k in range(RUN_HEADROOM * MAX_RUN_PASSES)}
 
 
 @pytest.fixture(scope="module")

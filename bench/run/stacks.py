@@ -13,9 +13,15 @@ stack holds at least the reference's spp at the highest checkpoint:
 :func:`run_stack_plan` takes passes of n = 4 spp (the fewest Mitsuba's
 ``ldsampler``, the reference's sampler, draws: it rounds 1, 2 or 3 up to 4),
 multiplied by 4 until at most :data:`MAX_RUN_PASSES` passes are needed, and
-``K = max(2, ceil(reference_spp * max_checkpoint / 100 / n))`` of them (2:
-``adaptive-spp``'s fewest). Its cost is about the highest checkpoint's share
-of a reference render, plus the albedo and normal passes. Its passes are
+``K = max(2, ceil(RUN_HEADROOM * reference_spp * max_checkpoint / 100 / n))``
+of them (2: ``adaptive-spp``'s fewest). :data:`RUN_HEADROOM` (2) is room
+for the adaptive peers: a stack of exactly the last checkpoint's samples
+caps every pixel at the average there, so at that checkpoint an adaptive
+sampler could not put more passes on a hard pixel than a uniform one does.
+``uniform-spp`` takes the same passes from either stack (pass k is seeded
+by k alone), so its rows do not depend on the headroom. Its cost is about
+twice the highest checkpoint's share of a reference render, plus the
+albedo and normal passes. Its passes are
 seeded with :data:`RUN_PASS_TAG` (``oracle.rendering.stack.render_stack``'s
 ``pass_tag``), so they share no seed, hence no sample, with the reference
 they are scored against; equal-cost's stacks keep their seeds (and their
@@ -44,6 +50,7 @@ from bench.run.registry import base_sampler, make_sampler
 
 __all__ = [
     "MAX_RUN_PASSES",
+    "RUN_HEADROOM",
     "RUN_PASS_TAG",
     "stack_key",
     "get_stack",
@@ -56,6 +63,8 @@ __all__ = [
 RUN_PASS_TAG = 23
 # At most this many passes in a run's stack; past it a pass holds 4 times the samples.
 MAX_RUN_PASSES = 64
+# The run's stack holds this many times the last checkpoint's samples, so adaptive peers are not capped at the mean.
+RUN_HEADROOM = 2
 
 
 def stack_key(scene, *, quality="default", passes=8, spp_per_pass=4, reference_spp=None, seed=0, work_shape=None,
@@ -155,13 +164,14 @@ def run_stack_plan(reference_spp, max_checkpoint):
     Returns
     -------
     passes, spp_per_pass : int
-        ``K * n >= reference_spp * max_checkpoint / 100``; see the module docstring.
+        ``K * n >= RUN_HEADROOM * reference_spp * max_checkpoint / 100``; see
+        the module docstring.
     """
     need = float(reference_spp) * float(max_checkpoint) / 100.0
     n = 4
     while math.ceil(need / n - 1e-9) > MAX_RUN_PASSES:
         n *= 4
-    return max(2, math.ceil(need / n - 1e-9)), n
+    return max(2, math.ceil(RUN_HEADROOM * need / n - 1e-9)), n
 
 
 def run_stack(source, reference, checkpoints, *, progress=True, cache_dir=None):
