@@ -22,7 +22,11 @@ The rule:
    ``edge_share`` goes to the pixels of edge blocks, evenly (the ones with
    fewest passes first), the rest to every pixel in proportion to its
    half-buffer error estimate (Cycles' formula, as ``adaptive-spp``) to
-   the power ``error_power``;
+   the power ``error_power``; with ``pool=True`` a pixel's estimate is the
+   mean estimate of its ``block x block`` tile (DCM's elementary grid), so
+   the passes are even inside a tile and adaptive across tiles: a 2-pass
+   estimate of one pixel is mostly noise, a tile's mean of 64 is not, and
+   an even noise level is what a denoiser expects of a neighbourhood;
    what one part cannot place (its pixels are at K passes) goes to the
    other, then evenly to every pixel, so the budget is spent to the pass.
 
@@ -41,7 +45,7 @@ from oracle.stats import LUMA_709_F64
 
 from .blocks import elementary_level
 
-__all__ = ["DCMSppSampler", "edge_pixels"]
+__all__ = ["DCMSppSampler", "edge_pixels", "tile_mean"]
 
 
 def edge_pixels(luma, shape, *, block=8, tc=0.05, abs_tc=0.03, lines=None, ids=None, contrast=True):
@@ -115,6 +119,28 @@ def edge_pixels(luma, shape, *, block=8, tc=0.05, abs_tc=0.03, lines=None, ids=N
     return out
 
 
+def tile_mean(values, tile):
+    """Each pixel's value replaced by the mean over its ``tile x tile`` tile (tiles from the top left corner).
+
+    Parameters
+    ----------
+    values : (H, W) ndarray
+    tile : int
+
+    Returns
+    -------
+    (H, W) float64 ndarray
+        Constant on every tile; the tiles of the last rows and columns may be smaller.
+    """
+    v = np.asarray(values, np.float64)
+    H, W = v.shape
+    tr, tc = np.arange(H) // tile, np.arange(W) // tile
+    key = (tr[:, None] * (tc[-1] + 1) + tc[None, :]).ravel()
+    sums = np.bincount(key, weights=v.ravel())
+    counts = np.bincount(key)
+    return (sums / counts)[key].reshape(H, W)
+
+
 def _water_fill(count, weight, budget, cap):
     """Passes to add to pixels so that ``count + add`` is near ``t * weight``, at most ``cap``, ``budget`` in all.
 
@@ -185,6 +211,8 @@ class DCMSppSampler(Sampler):
     error_power : float
         The passes not given to edges go in proportion to the error
         estimate to this power (default 1; 0: evenly).
+    pool : bool
+        Pool the error estimate over ``block x block`` tiles (default False).
     max_passes : int, optional
         Most passes of one pixel; default the oracle's ``n_passes``.
 
@@ -206,6 +234,7 @@ class DCMSppSampler(Sampler):
         "abs_tc": Param(0.03, number(min=0)),
         "contrast": Param(True, flag()),
         "error_power": Param(1.0, number(min=0)),
+        "pool": Param(False, flag()),
         "max_passes": Param(None, integer(min=1, optional=True)),
     }
 
@@ -301,6 +330,8 @@ class DCMSppSampler(Sampler):
         err = self._error()
         finite = np.isfinite(err)
         w = np.where(finite, err, err[finite].max() if finite.any() else 1.0)
+        if self.config["pool"]:
+            w = tile_mean(w.reshape(self.shape), int(self.config["block"])).ravel()
         w = np.maximum(w, 1e-3 * max(float(np.median(w)), 1e-12)) ** float(self.config["error_power"])
         rest = allowance - int(add.sum())
         add += _water_fill(count + add, w, rest, K)

@@ -5,7 +5,7 @@ import pytest
 from test_noisy import synthetic_stack
 
 from bench.run import registry
-from dcm.spp import edge_pixels
+from dcm.spp import edge_pixels, tile_mean
 from oracle.errors import SamplerError
 from oracle.noisy import NoisyStack, NoisyStackOracle
 
@@ -89,3 +89,28 @@ def test_refuses_more_passes_than_the_stack_has():
     stack = _flat_stack()
     with pytest.raises(SamplerError, match="beyond the oracle"):
         _bound(stack, f"dcm-spp[max_passes={K + 1}]")
+
+
+def test_tile_mean_is_the_mean_of_each_tile():
+    v = np.arange(6 * 5, dtype=np.float64).reshape(6, 5)
+    m = tile_mean(v, 4)
+    np.testing.assert_allclose(m[0, 0], v[:4, :4].mean())
+    np.testing.assert_allclose(m[5, 4], v[4:, 4:].mean())  # the last tile is 2x1
+    assert np.unique(m[:4, :4]).size == 1 and m.shape == v.shape
+
+
+def test_pooled_error_gives_even_passes_in_a_tile_and_more_to_noisy_tiles():
+    # Left half noisy, right half quiet, in whole 8x8 tiles: pooled passes are even inside each tile.
+    H, W = 16, 32
+    rng = np.random.default_rng(0)
+    sigma = np.where(np.arange(W) < 16, 0.3, 0.01)[None, :, None].astype(np.float32)
+    ref = np.full((H, W, 3), 0.4, np.float32)
+    passes = ref[None] + sigma[None] * rng.standard_normal((K, H, W, 3)).astype(np.float32)
+    stack = NoisyStack(passes, N_SPP, ref)
+    s, o = _bound(stack, "dcm-spp[edge_share=0,pool=true,contrast=false]")
+    _spend(s, o, 4 * H * W)
+    p = s.passes
+    assert int(p.sum()) == 4 * H * W
+    tiles = p.reshape(2, 8, 4, 8).transpose(0, 2, 1, 3).reshape(8, 64)
+    assert (tiles.max(axis=1) - tiles.min(axis=1) <= 1).all()
+    assert p[:, :16].mean() > 2 * p[:, 16:].mean()
