@@ -104,6 +104,15 @@ def test_relocation_wins_on_a_flat_noisy_image(tmp_path, noisy_stack):
     assert all(line["wins"] for line in lines), lines
 
 
+def test_spp_samplers_are_peers_not_relocation_contestants(tmp_path, noisy_stack):
+    # uniform-spp and dcm-spp render every pixel, as adaptive-spp does: they must not decide "relocation wins".
+    stack = noisy_stack(flat=True, sigma=0.3)
+    rows = equal_cost.run_equal_cost(stack, tmp_path, scene="flat", samplers=["uniform-spp", "dcm-spp"], budgets=[2])
+    (line,) = equal_cost.summarize(rows)
+    assert line["best"] is None and line["verdict"] == "all-pixel" and not line["wins"]
+    assert line["peer"] in ("uniform-spp", "dcm-spp")
+
+
 def test_relocation_loses_where_the_stack_has_no_noise(tmp_path, noisy_stack):
     stack = noisy_stack(sigma=0.0)
     rows = equal_cost.run_equal_cost(stack, tmp_path, scene="clean", samplers=["dcm[confidence=8]"], budgets=[1])

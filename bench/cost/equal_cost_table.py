@@ -30,7 +30,7 @@ __all__ = ["ALLPIXEL", "PEERS", "allpixel_column", "is_denoised", "cost_table", 
 # The renderer's own uniform image, at whole-pass budgets: the baseline column of every table.
 ALLPIXEL = "allpixel"
 # Renderer-side peers: every pixel rendered, not relocation (equal_cost.summarize() keeps them apart).
-PEERS = ("adaptive-spp",)
+PEERS = ("adaptive-spp", "uniform-spp", "dcm-spp")
 
 
 def allpixel_column(name):
