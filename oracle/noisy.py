@@ -555,8 +555,8 @@ class NoisyStackOracle(PixelOracle):
         normal = np.empty((rows.size, 3), np.float32)
         for cv in np.unique(c):
             sel = c == cv
-            albedo[sel] = _average(self._albedo[:, rows[sel], cols[sel]], int(cv))
-            normal[sel] = _average(self._normal[:, rows[sel], cols[sel]], int(cv))
+            albedo[sel] = _average(self._albedo[:int(cv), rows[sel], cols[sel]], int(cv))
+            normal[sel] = _average(self._normal[:int(cv), rows[sel], cols[sel]], int(cv))
         return _clip_albedo(albedo), normal
 
     def _confidences(self, confidence, n):
@@ -592,7 +592,7 @@ class NoisyStackOracle(PixelOracle):
         rgb = np.empty((rows.size, 3), dtype=np.float32)
         for cv in np.unique(c):
             sel = c == cv
-            rgb[sel] = _average(self._passes[:, rows[sel], cols[sel]], int(cv))
+            rgb[sel] = _average(self._passes[:int(cv), rows[sel], cols[sel]], int(cv))
         ids = None if self._ref.ids is None else self._ref.ids[rows, cols]
         return rgb, ids
 
