@@ -22,7 +22,7 @@ The rule:
    ``edge_share`` goes to the pixels of edge blocks, evenly (the ones with
    fewest passes first), the rest to every pixel in proportion to its
    half-buffer error estimate (Cycles' formula, as ``adaptive-spp``) to
-   the power ``error_power``; with ``pool=True`` a pixel's estimate is the
+   the power ``error_power``; with ``pool=True`` (default) a pixel's estimate is the
    mean estimate of its ``block x block`` tile (DCM's elementary grid), so
    the passes are even inside a tile and adaptive across tiles: a 2-pass
    estimate of one pixel is mostly noise, a tile's mean of 64 is not, and
@@ -212,7 +212,9 @@ class DCMSppSampler(Sampler):
         The passes not given to edges go in proportion to the error
         estimate to this power (default 1; 0: evenly).
     pool : bool
-        Pool the error estimate over ``block x block`` tiles (default False).
+        Pool the error estimate over ``block x block`` tiles (default True,
+        chosen on office and cornell at 2, 6 and 20 % of the samples:
+        ``docs/results/equal-samples.md``).
     max_passes : int, optional
         Most passes of one pixel; default the oracle's ``n_passes``.
 
@@ -234,7 +236,7 @@ class DCMSppSampler(Sampler):
         "abs_tc": Param(0.03, number(min=0)),
         "contrast": Param(True, flag()),
         "error_power": Param(1.0, number(min=0)),
-        "pool": Param(False, flag()),
+        "pool": Param(True, flag()),
         "max_passes": Param(None, integer(min=1, optional=True)),
     }
 
