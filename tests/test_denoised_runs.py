@@ -164,7 +164,8 @@ def test_equal_cost_table_and_summary_keep_denoised_apart(denoised_run):
     assert columns[:3] == ["allpixel", "allpixel+nlmeans", "allpixel+oidn[aux=albedo+normal]"]
     assert columns.index("dcm[confidence=4]+nlmeans") == columns.index("dcm[confidence=4]") + 1
     assert values[(1.0, "allpixel+nlmeans")] != values[(1.0, "allpixel")]
-    assert cost_table(plain, metric="rel_l1")[1] == ["allpixel", "dcm[confidence=4]", "uniform-spp"]
+    # uniform-spp is a renderer-side peer: its column comes right after the all-pixel one, as adaptive-spp's does.
+    assert cost_table(plain, metric="rel_l1")[1] == ["allpixel", "uniform-spp", "dcm[confidence=4]"]
     lines, bare = equal_cost.summarize(rows), equal_cost.summarize(plain)
     assert [{k: v for k, v in d.items() if not k.startswith("denoised")} for d in lines] == [
         {k: v for k, v in d.items() if not k.startswith("denoised")} for d in bare]
