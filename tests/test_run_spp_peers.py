@@ -90,16 +90,19 @@ def test_spp_peers_get_rows_at_their_share_of_the_references_samples(spp_run):
         if r["sampler"] in PEERS:
             assert "spp peer:" in r["notes"]
     ref = json.loads((spp_run / "references.json").read_text())["cornell"]
-    assert ref["stack"]["passes"] == 4 and ref["stack"]["spp_per_pass"] == 4 and ref["stack"]["pass_tag"] == 23
+    # 16 spp at 100%, twice that in the stack (RUN_HEADROOM): 8 passes of 4 spp.
+    assert ref["stack"]["passes"] == 8 and ref["stack"]["spp_per_pass"] == 4 and ref["stack"]["pass_tag"] == 23
     assert ref["stack"]["aux"] == "albedo,normal"
 
 
 @pytest.mark.slow
-def test_uniform_spp_at_100_percent_is_the_mean_of_every_pass_of_the_runs_stack(spp_run):
+def test_uniform_spp_at_100_percent_is_the_mean_of_the_reference_spp_worth_of_passes(spp_run):
     info = json.loads((spp_run / "references.json").read_text())["cornell"]
     stack = read_stack(info["stack"]["path"])
     ref, _ = get_reference("cornell", quality="ci", progress=False)
-    mean = stack.mean_of(stack.n_passes)
+    # 100% is the reference's 16 spp: the first 4 passes of 4 spp everywhere (the other 4 are the headroom).
+    assert stack.n_passes == RUN_HEADROOM * 4
+    mean = stack.mean_of(4)
     row = next(r for r in read_results(spp_run / "results.csv")
                if r["sampler"] == "uniform-spp" and r["checkpoint_pct"] == 100)
     assert row["n_evaluated"] == 96 * 144 and row["n_samples"] == 16 * 96 * 144
