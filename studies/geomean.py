@@ -3,7 +3,7 @@
 Usage::
 
     python -m studies.geomean RUN_DIR [RUN_DIR ...] [--target dcm] [--others painter,adaptive,...]
-        [--checkpoint 6] [--split tune|confirm]
+        [--checkpoint 6] [--split tune|confirm] [--curve 2,4,6,8,10,15,20,30]
 
 Each value is the mean over the seeds of a run. ``--split`` keeps the scenes
 of that half of ``bench/configs/split.toml``. The ratio is ``target /
@@ -13,7 +13,9 @@ leaderboard`` does: below it no difference can be told from the reference's
 own Monte Carlo error, so two such errors are a tie (ratio 1), not a ratio
 of two noises. ``dcm-bench leaderboard`` divides by the best of all
 samplers, the target included; this divides by the best of the others, so
-a ratio below 1 is a win.
+a ratio below 1 is a win. ``--curve`` prints, instead of one checkpoint's
+rows, the geometric mean and the worst scene at each of several
+checkpoints, as measured and with the floor (issue 24's target table).
 """
 
 from __future__ import annotations
@@ -86,6 +88,27 @@ def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None,
     return rows, geo
 
 
+def curve(run_dirs, checkpoints, *, target="dcm", others=OTHERS, scenes=None):
+    """Markdown lines: geomean and worst scene per checkpoint and metric, as measured and with the noise floor."""
+    lines = []
+    for use_floor in (False, True):
+        lines += ["with the noise-floor rule" if use_floor else "as measured", "",
+                  "| | " + " | ".join(f"{c:g}%" for c in checkpoints) + " |", "|---|" + "---|" * len(checkpoints)]
+        for metric in METRICS:
+            geos, worst = [], []
+            for c in checkpoints:
+                rows, geo = table(run_dirs, target=target, others=others, checkpoint=c, scenes=scenes,
+                                  use_floor=use_floor)
+                mine = [r for r in rows if r[1] == metric]
+                geos.append(f"{geo[metric]:.2f}" if metric in geo else "")
+                w = max(mine, key=lambda r: r[5]) if mine else None
+                worst.append(f"{w[5]:.2f} ({w[0]})" if w else "")
+            lines.append(f"| {metric}, geomean | " + " | ".join(geos) + " |")
+            lines.append(f"| {metric}, worst | " + " | ".join(worst) + " |")
+        lines.append("")
+    return lines
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m studies.geomean", description=__doc__.split("\n")[0])
     ap.add_argument("runs", nargs="+", metavar="RUN_DIR")
@@ -94,8 +117,13 @@ def main(argv=None):
     ap.add_argument("--checkpoint", type=float, default=6.0)
     ap.add_argument("--split", choices=("tune", "confirm"))
     ap.add_argument("--no-floor", action="store_true", help="plain ratios, ignoring the references' noise floors")
+    ap.add_argument("--curve", metavar="CHECKPOINTS", help="geomean and worst scene at each of these checkpoints")
     a = ap.parse_args(argv)
     scenes = split_scenes(a.split) if a.split else None
+    if a.curve:
+        cps = [float(c) for c in a.curve.split(",")]
+        print("\n".join(curve(a.runs, cps, target=a.target, others=tuple(a.others.split(",")), scenes=scenes)))
+        return
     rows, geo = table(a.runs, target=a.target, others=tuple(a.others.split(",")), checkpoint=a.checkpoint,
                       scenes=scenes, use_floor=not a.no_floor)
     print(f"{'scene':<16} {'metric':<7} {a.target:>10} {'best other':>12} {'value':>10} {'ratio':>7}")

@@ -36,3 +36,12 @@ def test_a_target_above_the_floor_keeps_its_ratio_to_the_floor(tmp_path):
     run = write_run(tmp_path / "run", values, FLOORS)
     rows, _ = geomean.table([run], others=("painter",))
     assert rows[0][5] == pytest.approx(3.0)
+
+
+def test_curve_prints_the_geomean_and_the_worst_scene_per_checkpoint(tmp_path):
+    run = write_run(tmp_path / "run", VALUES, FLOORS)
+    lines = geomean.curve([run], [6.0], others=("painter",))
+    plain, floored = lines[: len(lines) // 2], lines[len(lines) // 2:]
+    # As measured: sqrt(0.5 * 2.5), worst b (2.5); with the floor: sqrt(0.5 * 1), worst a (0.5).
+    assert f"| rel_l1, geomean | {math.sqrt(0.5 * 2.5):.2f} |" in plain and "| rel_l1, worst | 2.50 (b) |" in plain
+    assert f"| rel_l1, geomean | {math.sqrt(0.5):.2f} |" in floored and "| rel_l1, worst | 1.00 (b) |" in floored
