@@ -12,12 +12,14 @@ import math
 import numpy as np
 import pytest
 from conftest import write_sphere_xml
+from test_baselines_adaptive_spp import noisy_stack
 from test_runner import tiny_reference
 
 from bench.cli import main
 from bench.measure.metrics import rel_l1
 from bench.run import registry
 from bench.run.runner import run_matrix
+from bench.run.single import run_one
 from bench.run.sources import output_image
 from bench.run.stacks import MAX_RUN_PASSES, RUN_HEADROOM, RUN_PASS_TAG, get_stack, is_spp_peer, run_stack_plan
 from bench.score.leaderboard import leaderboard
@@ -89,6 +91,9 @@ def test_spp_peers_get_rows_at_their_share_of_the_references_samples(spp_run):
         assert r["n_samples"] <= round(r["checkpoint_pct"] / 100 * 16 * n_pix)
         if r["sampler"] in PEERS:
             assert "spp peer:" in r["notes"]
+            # The notes say when a peer ended below its column's share, and only then.
+            short = r["evaluated_pct"] < 0.99 * r["checkpoint_pct"]
+            assert ("stopped below its" in r["notes"]) == short
     ref = json.loads((spp_run / "references.json").read_text())["cornell"]
     # 16 spp at 100%, twice that in the stack (RUN_HEADROOM): 8 passes of 4 spp.
     assert ref["stack"]["passes"] == 8 and ref["stack"]["spp_per_pass"] == 4 and ref["stack"]["pass_tag"] == 23
@@ -161,3 +166,16 @@ def test_an_xml_scene_gets_its_passes_and_their_albedo_and_normal(tmp_path, caps
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("dcm-bench: error")]
     assert len(err) == 1 and "the passes of scene 'pt' have none" in err[0]
     assert not (tmp_path / "o2").exists()
+
+
+def test_a_peer_that_stops_early_says_so_in_its_notes():
+    # Low noise everywhere: adaptive-spp's threshold stops every pixel after 2 of 16 passes; spend=true goes on.
+    stack, _ = noisy_stack(sigma_left=0.001, sigma_right=0.001)
+    stack.meta["reference_spp"] = 16 * stack.spp_per_pass
+    ref = stack.as_reference()
+    rows = {spec: run_one(ref, spec, 0, (50.0,), scene="s", stack=stack)[0]
+            for spec in ("adaptive-spp", "adaptive-spp[spend=true]")}
+    plain, spent = rows["adaptive-spp"], rows["adaptive-spp[spend=true]"]
+    assert plain["evaluated_pct"] == pytest.approx(12.5) and "stopped below its 50% share" in plain["notes"]
+    assert spent["evaluated_pct"] == pytest.approx(50.0) and "stopped below" not in spent["notes"]
+    assert "threshold lowered" in spent["notes"]

@@ -199,7 +199,9 @@ def run_one(reference, spec, seed, checkpoints, *, scene, quality="", layout=Non
                     _notes_of(sampler),
                     f"spp peer: {evaluated_pct:.4g}% of the reference's samples in passes of {stack.spp_per_pass} "
                     f"spp of {stack.n_passes} independent passes, {100.0 * oracle.n_evaluated / n_pix:.4g}% of "
-                    "the pixels reached"]))
+                    "the pixels reached",
+                    # A peer that stopped early is at fewer samples than its column: say so where it is read.
+                    f"stopped below its {pct:g}% share" if evaluated_pct < 0.99 * pct else ""]))
             row.update(
                 checkpoint_pct=pct,
                 evaluated_pct=evaluated_pct,
