@@ -496,6 +496,9 @@ class NoisyStackOracle(PixelOracle):
         self.confidence = _check_confidence(confidence, self._K)
         self.sample_budget = None if sample_budget is None else int(sample_budget)
         self._paid = np.zeros(self.shape, dtype=np.int32)
+        # Per pixel, the float64 sum of its paid passes in pass order: _average's own sum, kept as a renderer
+        # accumulates, so raising a pixel by one pass reads one pass, not all of them again (same bits).
+        self._acc = np.zeros(self.shape + (3,), dtype=np.float64)
 
     @property
     def n_passes(self):
@@ -588,13 +591,31 @@ class NoisyStackOracle(PixelOracle):
         left = self.samples_remaining
         if left is not None and cost > left:
             raise BudgetExceeded(f"request costs {cost} samples but only {left} remain in the sample budget")
-        paid[uniq] = np.maximum(paid[uniq], want)
+        before = paid[uniq].astype(np.int64)
+        after = np.maximum(before, want)
+        self._accumulate(uniq, before, after)
+        paid[uniq] = after
         rgb = np.empty((rows.size, 3), dtype=np.float32)
-        for cv in np.unique(c):
-            sel = c == cv
+        top = after[inv] == c  # asked at the pixel's paid count: its running sum is the mean's numerator
+        acc = self._acc.reshape(-1, 3)
+        rgb[top] = (acc[flat[top]] / c[top][:, None]).astype(np.float32)
+        for cv in np.unique(c[~top]):  # a re-read below what the pixel has paid for
+            sel = ~top & (c == cv)
             rgb[sel] = _average(self._passes[:int(cv), rows[sel], cols[sel]], int(cv))
         ids = None if self._ref.ids is None else self._ref.ids[rows, cols]
         return rgb, ids
+
+    def _accumulate(self, flat, before, after):
+        """Add passes ``before..after-1`` of pixels ``flat`` to their running sums, in pass order."""
+        grow = after > before
+        if not grow.any():
+            return
+        flat, lo, hi = flat[grow], before[grow], after[grow]
+        r, q = np.divmod(flat, self.shape[1])
+        acc = self._acc.reshape(-1, 3)
+        for k in range(int(lo.min()), int(hi.max())):
+            sel = (lo <= k) & (k < hi)
+            acc[flat[sel]] += self._passes[k, r[sel], q[sel]]
 
     def _noise(self, rows, cols):
         # Standard error of the mean of the passes paid for (the value evaluate()

@@ -6,6 +6,7 @@ import pytest
 from bench.run import registry
 from oracle import BudgetExceeded, InvalidReference, OracleError
 from oracle.noisy import (
+    _average,
     NoisyStack,
     NoisyStackOracle,
     ci_passes,
@@ -348,3 +349,20 @@ def test_render_stack_by_name_needs_no_variant_set_first(tmp_path):
                        timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.rstrip().endswith("(1, 6, 9, 3)")  # Mitsuba may log (coloured) warnings first
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_running_sums_give_the_bits_of_the_mean_of_the_first_c_passes(seed):
+    # Random requests: raises by one pass and by many, repeats, re-reads below what a pixel paid, duplicates.
+    stack, _ = synthetic_stack((12, 16), K=9)
+    rng = np.random.default_rng(seed)
+    oracle = NoisyStackOracle(stack)
+    H, W = stack.shape
+    for _ in range(40):
+        n = int(rng.integers(1, 60))
+        rows, cols = rng.integers(0, H, n), rng.integers(0, W, n)
+        conf = rng.integers(1, stack.n_passes + 1, n)
+        rgb, _ = oracle.evaluate(rows, cols, confidence=conf)
+        # Each entry is the mean of passes 0..c-1 at its own c, summed in float64 in pass order.
+        want = np.stack([_average(stack.passes[:c, r, q][:, None], int(c))[0] for r, q, c in zip(rows, cols, conf)])
+        np.testing.assert_array_equal(rgb, want)
