@@ -299,35 +299,32 @@ def print_ratios(run_dir, scenes, checkpoints):
                 + " |")
 
 
-def print_interpolant(sc, scenes, checkpoints):
-    print("\n#### dcm against its own pixels' best other reconstruction (ratio; < 1: DCM's fill is better)\n")
+def _ratio_table(sc, scenes, checkpoints, target, others, *, name_always, label=str):
+    """Rows ``| scene | metric | target / best of others ... |``; the best's ``label`` always, or where it wins."""
     print(f"| scene | metric | {_pcts(checkpoints)} |")
     print("|---|---|" + "---|" * len(checkpoints))
     for scene in scenes:
         for m, name in ((0, "rel L1"), (1, "FLIP")):
             cells = []
             for c in checkpoints:
-                t = sc.get((scene, "dcm", float(c)))
-                alt = [(sc[(scene, r, float(c))][m], r) for r in RECONS[1:] if (scene, r, float(c)) in sc]
+                t = sc.get((scene, target, float(c)))
+                alt = [(sc[(scene, r, float(c))][m], r) for r in others if (scene, r, float(c)) in sc]
                 if t is None or not alt:
                     cells.append("")
                     continue
                 best, who = min(alt)
-                cells.append(f"{t[m] / best:.2f}" + ("" if t[m] <= best else f" ({who[4:]})"))
+                shown = name_always or t[m] > best
+                cells.append(f"{t[m] / best:.2f}" + (f" ({label(who)})" if shown else ""))
             print(f"| {scene} | {name} | " + " | ".join(cells) + " |")
+
+
+def print_interpolant(sc, scenes, checkpoints):
+    print("\n#### dcm against its own pixels' best other reconstruction (ratio; < 1: DCM's fill is better)\n")
+    _ratio_table(sc, scenes, checkpoints, "dcm", RECONS[1:], name_always=False,
+                 label=lambda who: who[len("dcm+"):])
     print("\n#### placement at equal reconstruction: dcm+linear / best of painter, stratified, random "
           "(all four Delaunay-linear)\n")
-    print(f"| scene | metric | {_pcts(checkpoints)} |")
-    print("|---|---|" + "---|" * len(checkpoints))
-    for scene in scenes:
-        for m, name in ((0, "rel L1"), (1, "FLIP")):
-            cells = []
-            for c in checkpoints:
-                t = sc.get((scene, "dcm+linear", float(c)))
-                alt = [(sc[(scene, r, float(c))][m], r) for r in ("painter", "stratified", "random")
-                       if (scene, r, float(c)) in sc]
-                cells.append(f"{t[m] / min(alt)[0]:.2f} ({min(alt)[1]})" if t is not None and alt else "")
-            print(f"| {scene} | {name} | " + " | ".join(cells) + " |")
+    _ratio_table(sc, scenes, checkpoints, "dcm+linear", ("painter", "stratified", "random"), name_always=True)
 
 
 def print_schedule(scene, rows):
