@@ -23,7 +23,7 @@ from collections import Counter, defaultdict
 
 from bench.store.results import ok_rows, read_results
 
-from .geomean import floors
+from .geomean import floored_ratio, floors
 
 METRICS = ("rel_l1", "flip")
 
@@ -104,9 +104,8 @@ def ratios(data, fl, *, method, peer, checkpoints):
                 continue
             rs = []
             for m in METRICS:
-                r = a[m] / b[m] if b[m] > 0 else math.inf
-                f = fl.get((scene, m), 0.0)
-                rf = max(a[m], f) / max(b[m], f) if max(b[m], f) > 0 else math.inf
+                r = floored_ratio(a[m], b[m])
+                rf = floored_ratio(a[m], b[m], fl.get((scene, m), 0.0))
                 logs[(p, m, "plain")].append(math.log(r))
                 logs[(p, m, "floor")].append(math.log(rf))
                 rs.append(r)

@@ -61,6 +61,12 @@ def floors(run_dirs):
             for metric, v in fl.items() if v > 0}
 
 
+def floored_ratio(value, other, floor=0.0):
+    """``value / other`` with each error below ``floor`` counted as the floor (inf if both are 0)."""
+    lo = max(other, floor)
+    return max(value, floor) / lo if lo > 0 else math.inf
+
+
 def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None, use_floor=True):
     """Rows ``(scene, metric, target value, best other, its value, ratio, floored)`` and ``{metric: geomean}``.
 
@@ -80,8 +86,7 @@ def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None,
                 continue
             best, who = min(cand)
             f = fl.get((s, metric), 0.0)
-            lo = max(best, f)
-            ratio = max(t, f) / lo if lo > 0 else math.inf
+            ratio = floored_ratio(t, best, f)
             rows.append((s, metric, t, who, best, ratio, f if min(t, best) < f else 0.0))
             logs[metric].append(math.log(ratio))
     geo = {k: math.exp(sum(v) / len(v)) for k, v in logs.items()}
