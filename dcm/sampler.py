@@ -43,6 +43,7 @@ from .blocks import corner_flat, elementary_level, lattice, quad_level, subdivis
 from .contour import LUMA
 from .elements import EDGE, LAZY, SMOOTH
 from .simplicity import tangent_difference
+from .tail import Tail, residual_image
 
 __all__ = ["DCMSampler", "DCMPaperSampler"]
 
@@ -205,11 +206,17 @@ class DCMSampler(Sampler):
         "descend": Param(0, integer(min=0)),
         "texture": Param(0.0, number(min=0, max=1)),
         "early_smooth": Param(0, integer(min=0)),
+        "tail": Param(0.0, number(min=0, max=100)),
+        "tail_err": Param(1.0, number(min=0)),
+        "tail_gap": Param(2.0, number(min=0)),
+        "tail_share": Param(1.0, number(min=0.05, max=1)),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
     # below, with a third of the oracle requests of 16 per chunk (the live oracle pays ~80 ms a request)
     _FIRST_ORDER_CHUNKS = 4
+    # the tail draws its pixels in batches of 1/_TAIL_BATCHES of the image, residual statistics updated between
+    _TAIL_BATCHES = 128
     # an isolated peak is this many times its block's median sample (_isolated_peaks)
     _PEAK_OVER_MEDIAN = 8.0
     # isolated peaks take at most this share of the pixels evaluated before them, strongest first
@@ -274,6 +281,9 @@ class DCMSampler(Sampler):
         self._smooth_early = False  # the smooth blocks' quad corners were asked for (early_smooth)
         self._queue = np.empty(0, np.int64)
         self._qpos = 0
+        self._tail = None  # the residual tail once it has begun (dcm.tail)
+        pct = float(cfg["tail"])
+        self._tail_at = None if pct <= 0 else max(1, int(round(pct / 100 * H * W)))
         if self._degenerate:
             self.notes.append(f"{H}x{W} image has no 2x2 blocks: pixels evaluated in order")
             self._plan = iter([np.arange(H * W, dtype=np.int64)])
@@ -304,23 +314,89 @@ class DCMSampler(Sampler):
                 self._sig[rows, cols] = np.nan_to_num(sig, nan=0.0)
 
     def _step(self, max_evals):
+        while self.oracle.remaining > 0:
+            if self._tail is not None:
+                self._tail_step()
+                return
+            if self._tail_at is not None and not self._degenerate and self.oracle.n_evaluated >= self._tail_at:
+                self._begin_tail()
+                continue
+            limit = self.oracle.remaining
+            if self._tail_at is not None:
+                limit = min(limit, self._tail_at - self.oracle.n_evaluated)
+            if not self._plan_step(limit):
+                return
+
+    def _plan_step(self, limit):
+        """Evaluate at most ``limit`` new pixels of DCM's schedule; False once it has nothing left."""
+        goal = self.oracle.n_evaluated + limit
         while True:
+            # the next batch is asked for before the budget is checked, so marks after the last pixel are set
             if self._qpos >= self._queue.size:
                 try:
                     q = next(self._plan)
                 except StopIteration:
                     self.finished = True
                     self.stage = "done"
-                    return
+                    return False
                 self._queue = np.asarray(q, np.int64)
                 self._qpos = 0
                 continue
-            n = self.oracle.remaining
-            if n <= 0:
-                return
-            take = self._queue[self._qpos : self._qpos + n]
+            if self.oracle.n_evaluated >= goal or self.oracle.remaining <= 0:
+                return True
+            take = self._queue[self._qpos : self._qpos + (goal - self.oracle.n_evaluated)]
             self._evaluate_flat(take)
             self._qpos += take.size
+        return True
+
+    def _begin_tail(self):
+        """Freeze DCM's image as the tail's base (``tail``; :mod:`dcm.tail`)."""
+        H, W = self.shape
+        self._mark("start_tail")
+        self.stage = "tail"
+        self._tail = Tail(self._reconstruct(), self._mask.copy(), tile=self.block, err_pow=self.config["tail_err"],
+                          gap_pow=self.config["tail_gap"], batch=max(1, -(-H * W // self._TAIL_BATCHES)))
+        self._tail_mask = np.zeros((H, W), np.bool_)
+        self._plan_at = self.oracle.n_evaluated  # pixels of DCM's own when the base was painted
+        self._plan_n = self.oracle.n_evaluated
+        self._owed = 0  # DCM's pixels due before the next tail batch (tail_share)
+        self._plan_left = True
+
+    def _tail_base(self):
+        """DCM's image of its own pixels now: the frozen base until DCM's schedule moves on (``tail_share``)."""
+        t = self._tail
+        if self._plan_n != self._plan_at:
+            img = self._paint_image()
+            own = self._mask & ~self._tail_mask
+            overlay(img, self._vals, own)
+            t.base = img
+            self._plan_at = self._plan_n
+        return t.base
+
+    def _tail_step(self):
+        t = self._tail
+        share = float(self.config["tail_share"])
+        while self.oracle.remaining > 0:
+            if self._owed > 0 and self._plan_left:
+                before = self.oracle.n_evaluated
+                self._plan_left = self._plan_step(min(self._owed, self.oracle.remaining))
+                self.finished = False  # the tail still has pixels when DCM's schedule is done
+                spent = self.oracle.n_evaluated - before
+                self._plan_n += spent
+                self._owed = self._owed - spent if self._plan_left else 0
+                continue
+            if t.pos >= t.queue.size:
+                if t.queue.size and not t.recorded:
+                    t.record(t.queue, self._vals.reshape(-1, 3)[t.queue])
+                    self._owed = int(round(t.batch * (1.0 - share) / share))
+                    continue
+                t.base = self._tail_base()
+                if t.next_batch(self._mask, self.rng).size == 0:
+                    return
+            take = t.queue[t.pos : t.pos + self.oracle.remaining]
+            self._evaluate_flat(take)
+            self._tail_mask.ravel()[take] = True
+            t.pos += take.size
 
     # -- helpers -----------------------------------------------------------------------
     def _new(self, flat):
@@ -984,12 +1060,18 @@ class DCMSampler(Sampler):
                 return np.zeros((H, W, 3), np.float32)
             rows, cols = np.nonzero(self._mask)
             return nearest_fill(rows, cols, self._vals[rows, cols], self.shape)
-        img = np.zeros((H, W, 3), np.float32)
+        if self._tail is not None:
+            return residual_image(self._tail_base(), self._vals, self._mask)
+        img = self._paint_image()
+        overlay(img, self._vals, self._mask)
+        return img
+
+    def _paint_image(self):
+        img = np.zeros(self.shape + (3,), np.float32)
         if not self._levels:
             self._paint_tree(img)
         else:
             self._paint_levels(img, self._levels[self._paint_from :])
-        overlay(img, self._vals, self._mask)
         return img
 
     def _paint_levels(self, img, levels):

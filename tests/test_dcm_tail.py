@@ -1,0 +1,137 @@
+"""DCM's residual tail (``tail``, :mod:`dcm.tail`): point samples where DCM's own image is furthest off."""
+
+import numpy as np
+import pytest
+
+from dcm import DCMSampler
+from dcm.tail import draw_batch, residual_image, tile_index, tile_range
+from oracle import PixelOracle, Reference, SamplerError
+
+
+def test_draw_batch_follows_the_weights_and_never_draws_a_zero():
+    rng = np.random.default_rng(0)
+    w = np.array([0.0, 1.0, 3.0, 0.0])
+    firsts = np.array([draw_batch(w, 1, rng)[0] for _ in range(4000)])
+    assert set(firsts) == {1, 2}
+    assert abs(np.mean(firsts == 2) - 0.75) < 0.03
+    np.testing.assert_array_equal(np.sort(draw_batch(w, 5, rng)), [1, 2])  # fewer live pixels than k: all of them
+    two = draw_batch(np.ones(10), 4, rng)
+    assert two.size == 4 and np.unique(two).size == 4
+
+
+def test_residual_image_reproduces_a_ramp_from_a_wrong_base():
+    # Delaunay-linear interpolation of a linear residual is exact, whatever the base was
+    r, c = np.mgrid[0:17, 0:23]
+    ramp = np.repeat((0.2 + 0.05 * r + 0.03 * c)[..., None], 3, axis=2).astype(np.float32)
+    base = np.full_like(ramp, 0.7)
+    mask = np.zeros(ramp.shape[:2], bool)
+    mask[[0, 0, -1, -1], [0, -1, 0, -1]] = True
+    mask[8, 11] = mask[3, 17] = True
+    out = residual_image(base, ramp, mask)
+    np.testing.assert_allclose(out, ramp, atol=1e-5)
+    assert out.dtype == np.float32
+
+
+def test_residual_image_keeps_evaluated_pixels_and_no_negative_radiance():
+    base = np.zeros((9, 9, 3), np.float32)
+    vals = np.zeros_like(base)
+    mask = np.zeros((9, 9), bool)
+    mask[[0, 0, 8, 8, 4], [0, 8, 0, 8, 4]] = True
+    vals[0, 0] = -2.0  # a negative sample pulls its neighbours below 0 ...
+    vals[4, 4] = 1.0
+    out = residual_image(base, vals, mask)
+    assert out[0, 0, 0] == -2.0  # ... evaluated pixels keep their values
+    assert (np.delete(out.reshape(-1, 3), [0], axis=0) >= 0).all()
+    assert out[4, 4, 0] == 1.0 and 0 < out[3, 3, 0] < 1.0
+
+
+def test_tile_range_of_a_step():
+    luma = np.zeros((16, 16))
+    luma[:, 12:] = 5.0
+    tiles = tile_index(luma.shape, 8)
+    np.testing.assert_array_equal(tile_range(luma, tiles, int(tiles.max()) + 1), [0.0, 5.0, 0.0, 5.0])
+
+
+def _ramp_with_texture(shape=(64, 80)):
+    """A smooth ramp with a textured square: DCM's image is right on the ramp and wrong in the square."""
+    r, c = np.mgrid[0:shape[0], 0:shape[1]]
+    img = np.repeat((0.5 + 0.004 * r + 0.003 * c)[..., None], 3, axis=2).astype(np.float32)
+    sq = (r >= 16) & (r < 48) & (c >= 24) & (c < 56)
+    img[sq] = np.random.default_rng(7).uniform(0.2, 2.0, (int(sq.sum()), 3)).astype(np.float32)
+    return img, sq
+
+
+def test_tail_begins_at_its_share_with_dcms_pixels_and_image_until_then():
+    img, _ = _ramp_with_texture()
+    n = img.size // 3
+    at = int(round(0.10 * n))
+    plain = DCMSampler().bind(PixelOracle(Reference(img)), seed=0)
+    tail = DCMSampler(tail=10).bind(PixelOracle(Reference(img)), seed=0)
+    for k in (at // 3, at):
+        plain.run_to(k)
+        tail.run_to(k)
+        np.testing.assert_array_equal(tail.oracle.mask, plain.oracle.mask)
+        np.testing.assert_array_equal(tail.reconstruct(), plain.reconstruct())
+    tail.run_to(at + 1)
+    assert tail.stage == "tail" and tail.stage_marks["start_tail"] == at
+
+
+def test_tail_samples_where_dcm_is_wrong():
+    img, sq = _ramp_with_texture()
+    n = img.size // 3
+    s = DCMSampler(tail=10).bind(PixelOracle(Reference(img)), seed=0)
+    s.run_to(int(0.10 * n))
+    before = s.oracle.mask.copy()
+    err_before = np.abs(s.reconstruct() - img).mean()
+    s.run_to(int(0.30 * n))
+    new = s.oracle.mask & ~before
+    share = new[sq].sum() / new.sum()
+    assert share > 1.5 * sq.mean()  # the square is 20% of the image
+    assert np.abs(s.reconstruct() - img).mean() < err_before
+
+
+@pytest.mark.parametrize("share", [1.0, 0.5])
+def test_tail_order_does_not_depend_on_the_steps(share):
+    img, _ = _ramp_with_texture()
+    n = img.size // 3
+    one = DCMSampler(tail=6, tail_share=share).bind(PixelOracle(Reference(img)), seed=3)
+    one.run_to(n // 2)
+    many = DCMSampler(tail=6, tail_share=share).bind(PixelOracle(Reference(img)), seed=3)
+    while many.oracle.n_evaluated < n // 2:
+        many.step(min(37, n // 2 - many.oracle.n_evaluated))
+    np.testing.assert_array_equal(one.oracle.mask, many.oracle.mask)
+    np.testing.assert_array_equal(one.reconstruct(), many.reconstruct())
+
+
+@pytest.mark.parametrize("share", [1.0, 0.5])
+def test_tail_ends_exact(share):
+    img, _ = _ramp_with_texture((21, 35))
+    s = DCMSampler(tail=8, tail_share=share).bind(PixelOracle(Reference(img)), seed=0)
+    s.run_to(img.size // 3)
+    assert s.finished
+    np.testing.assert_array_equal(s.reconstruct(), img)
+
+
+def test_a_shared_tail_keeps_dcms_schedule_going():
+    img, _ = _ramp_with_texture()
+    n = img.size // 3
+    frozen = DCMSampler(tail=6).bind(PixelOracle(Reference(img)), seed=0)
+    shared = DCMSampler(tail=6, tail_share=0.5).bind(PixelOracle(Reference(img)), seed=0)
+    for s in (frozen, shared):
+        s.run_to(int(0.3 * n))
+    tail_px = shared._tail_mask.sum()
+    assert 0.4 < tail_px / (int(0.3 * n) - shared.stage_marks["start_tail"]) < 0.6
+    assert frozen._tail_mask.sum() == int(0.3 * n) - frozen.stage_marks["start_tail"]
+    assert len(shared.stage_marks) > len(frozen.stage_marks)  # DCM's own iterations went on
+
+
+@pytest.mark.parametrize("bad", [0, 1.5])
+def test_tail_share_is_checked(bad):
+    with pytest.raises(SamplerError, match="tail_share"):
+        DCMSampler(tail_share=bad)
+
+
+@pytest.mark.parametrize("bad", [-1, 101, "x"])
+def test_tail_share_is_checked(bad):
+    with pytest.raises(SamplerError, match="tail"):
+        DCMSampler(tail=bad)
