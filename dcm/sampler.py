@@ -16,6 +16,7 @@ from oracle.params import (
     number,
     optional_flag,
     power_of_two,
+    share_or_auto,
 )
 from oracle.protocol import Sampler, SamplerError
 from oracle.reconstruct import nearest_fill
@@ -209,7 +210,8 @@ class DCMSampler(Sampler):
         "tail": Param(0.0, number(min=0, max=100)),
         "tail_err": Param(1.0, number(min=0)),
         "tail_gap": Param(2.0, number(min=0)),
-        "tail_share": Param(1.0, number(min=0.05, max=1)),
+        "tail_share": Param(1.0, share_or_auto(min=0.05)),
+        "tail_fill": Param("linear", choice("linear", "pullpush")),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -298,7 +300,7 @@ class DCMSampler(Sampler):
     def _evaluate_flat(self, flat):
         flat = flat[~self._mask.ravel()[flat]]
         if flat.size == 0:
-            return
+            return flat
         rows, cols = np.divmod(flat, self.shape[1])
         rgb, ids = self._evaluate(rows, cols)
         self._vals[rows, cols] = rgb
@@ -312,6 +314,7 @@ class DCMSampler(Sampler):
                 self.notes.append("oracle has no noise estimate: contrast tests as in the paper")
             else:
                 self._sig[rows, cols] = np.nan_to_num(sig, nan=0.0)
+        return flat
 
     def _step(self, max_evals):
         while self.oracle.remaining > 0:
@@ -345,7 +348,9 @@ class DCMSampler(Sampler):
             if self.oracle.n_evaluated >= goal or self.oracle.remaining <= 0:
                 return True
             take = self._queue[self._qpos : self._qpos + (goal - self.oracle.n_evaluated)]
-            self._evaluate_flat(take)
+            done = self._evaluate_flat(take)
+            if self._tail is not None and done.size:
+                self._plan_new.append(done)
             self._qpos += take.size
         return True
 
@@ -361,6 +366,26 @@ class DCMSampler(Sampler):
         self._plan_n = self.oracle.n_evaluated
         self._owed = 0  # DCM's pixels due before the next tail batch (tail_share)
         self._plan_left = True
+        self._plan_new = []  # DCM's pixels of the current cycle (tail_share='auto')
+        self._share = 0.5 if self.config["tail_share"] == "auto" else float(self.config["tail_share"])
+
+    def _update_share(self):
+        """``tail_share='auto'``: the tail's share of the next cycle from how wrong the base was at each side's pixels.
+
+        Both sides' pixels of the last cycle are scored against the same base:
+        the mean absolute luminance residual of the tail's batch and of the
+        pixels DCM's schedule evaluated. The side whose pixels the base
+        predicted worse gets the larger share (0.2 to 0.9).
+        """
+        new, self._plan_new = self._plan_new, []
+        t = self._tail
+        if self.config["tail_share"] != "auto" or not new or t.last_err is None:
+            return
+        flat = np.concatenate(new)
+        r, c = np.divmod(flat, self.shape[1])
+        d = float(np.abs((self._vals[r, c] - t.base[r, c]) @ LUMA).mean())
+        tot = t.last_err + d
+        self._share = 0.5 if tot <= 0 else min(max(t.last_err / tot, 0.2), 0.9)
 
     def _tail_base(self):
         """DCM's image of its own pixels now: the frozen base until DCM's schedule moves on (``tail_share``)."""
@@ -375,7 +400,6 @@ class DCMSampler(Sampler):
 
     def _tail_step(self):
         t = self._tail
-        share = float(self.config["tail_share"])
         while self.oracle.remaining > 0:
             if self._owed > 0 and self._plan_left:
                 before = self.oracle.n_evaluated
@@ -388,8 +412,9 @@ class DCMSampler(Sampler):
             if t.pos >= t.queue.size:
                 if t.queue.size and not t.recorded:
                     t.record(t.queue, self._vals.reshape(-1, 3)[t.queue])
-                    self._owed = int(round(t.batch * (1.0 - share) / share))
+                    self._owed = int(round(t.batch * (1.0 - self._share) / self._share))
                     continue
+                self._update_share()
                 t.base = self._tail_base()
                 if t.next_batch(self._mask, self.rng).size == 0:
                     return
@@ -1061,7 +1086,7 @@ class DCMSampler(Sampler):
             rows, cols = np.nonzero(self._mask)
             return nearest_fill(rows, cols, self._vals[rows, cols], self.shape)
         if self._tail is not None:
-            return residual_image(self._tail_base(), self._vals, self._mask)
+            return residual_image(self._tail_base(), self._vals, self._mask, fill=self.config["tail_fill"])
         img = self._paint_image()
         overlay(img, self._vals, self._mask)
         return img

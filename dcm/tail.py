@@ -19,6 +19,7 @@ residuals (zero at the pixels DCM evaluated, whose values the base holds).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
@@ -26,7 +27,7 @@ from oracle.reconstruct import linear_fill
 
 from .contour import LUMA
 
-__all__ = ["tile_index", "tile_range", "draw_batch", "residual_image", "Tail"]
+__all__ = ["tile_index", "tile_range", "draw_batch", "residual_image", "pull_push", "Tail"]
 
 
 def tile_index(shape, tile):
@@ -60,8 +61,8 @@ def draw_batch(weight, k, rng):
     return live[pick[np.argsort(keys[pick], kind="stable")]]
 
 
-def residual_image(base, values, mask):
-    """``base`` plus the Delaunay-linear interpolation of ``values - base`` at the pixels of ``mask``.
+def residual_image(base, values, mask, *, fill="linear"):
+    """``base`` plus the interpolation of ``values - base`` at the pixels of ``mask``.
 
     Parameters
     ----------
@@ -69,6 +70,9 @@ def residual_image(base, values, mask):
     values : (M, N, 3) float32 ndarray
         Evaluated radiance where ``mask`` is set.
     mask : (M, N) bool ndarray
+    fill : {'linear', 'pullpush'}, keyword-only
+        Delaunay-linear (:func:`oracle.reconstruct.linear_fill`) or
+        :func:`pull_push`, which is linear in the pixels.
 
     Returns
     -------
@@ -77,8 +81,11 @@ def residual_image(base, values, mask):
         the interpolated residual would make it negative.
     """
     rows, cols = np.nonzero(mask)
-    res = values[rows, cols] - base[rows, cols]
-    img = base + linear_fill(rows, cols, res, mask.shape)
+    if fill == "pullpush":
+        img = base + pull_push(values - base, mask)
+    else:
+        res = values[rows, cols] - base[rows, cols]
+        img = base + linear_fill(rows, cols, res, mask.shape)
     np.maximum(img, 0.0, out=img, where=img < 0)
     img[rows, cols] = values[rows, cols]
     return img
@@ -115,6 +122,7 @@ class Tail:
         self.queue = np.empty(0, np.int64)
         self.pos = 0
         self.recorded = True
+        self.last_err = None  # mean residual of the last batch (tail_share='auto')
 
     def next_batch(self, mask, rng):
         """Draw the next batch of unevaluated pixels (flat indices) given the evaluated ``mask``."""
@@ -137,3 +145,87 @@ class Tail:
         np.add.at(self.err_sum, t, d)
         np.add.at(self.err_n, t, 1.0)
         self.recorded = True
+        self.last_err = float(d.mean()) if d.size else None
+
+
+@numba.njit(cache=True)
+def _pull(s, w):
+    """One pull level: 2x2 sums of ``s`` (h, w, C) and of ``w`` (h, w); weights clamped at 1 (Gortler et al.)."""
+    h, wd, C = s.shape
+    h2, w2 = (h + 1) // 2, (wd + 1) // 2
+    s2 = np.zeros((h2, w2, C), np.float32)
+    w2a = np.zeros((h2, w2), np.float32)
+    for r in range(h):
+        for c in range(wd):
+            wt = w[r, c]
+            if wt > 0:
+                w2a[r // 2, c // 2] += wt
+                for k in range(C):
+                    s2[r // 2, c // 2, k] += s[r, c, k]
+    for r in range(h2):
+        for c in range(w2):
+            wt = w2a[r, c]
+            if wt > 1:
+                for k in range(C):
+                    s2[r, c, k] /= wt
+                w2a[r, c] = 1.0
+    return s2, w2a
+
+
+@numba.njit(cache=True)
+def _push(s, w, coarse):
+    """One push level: ``s / w`` where the weight is full, blended with the bilinear coarse value elsewhere."""
+    h, wd, C = s.shape
+    hc, wc = coarse.shape[0], coarse.shape[1]
+    out = np.empty((h, wd, C), np.float32)
+    for r in range(h):
+        # fine pixel r sits at coarse coordinate (r - 0.5) / 2 (coarse pixel i covers fine 2i, 2i + 1)
+        y = min(max((r - 0.5) / 2.0, 0.0), hc - 1.0)
+        r0 = int(y)
+        r1 = min(r0 + 1, hc - 1)
+        fy = y - r0
+        for c in range(wd):
+            x = min(max((c - 0.5) / 2.0, 0.0), wc - 1.0)
+            c0 = int(x)
+            c1 = min(c0 + 1, wc - 1)
+            fx = x - c0
+            wt = w[r, c]
+            if wt >= 1:
+                for k in range(C):
+                    out[r, c, k] = s[r, c, k] / wt
+                continue
+            for k in range(C):
+                up = ((1 - fy) * ((1 - fx) * coarse[r0, c0, k] + fx * coarse[r0, c1, k])
+                      + fy * ((1 - fx) * coarse[r1, c0, k] + fx * coarse[r1, c1, k]))
+                own = s[r, c, k] / wt if wt > 0 else 0.0
+                out[r, c, k] = wt * own + (1 - wt) * up
+    return out
+
+
+def pull_push(values, mask):
+    """Scattered-data interpolation of ``values`` known at ``mask`` by pull-push (Gortler et al. 1996).
+
+    Parameters
+    ----------
+    values : (M, N, C) float32 ndarray
+        Known where ``mask`` is set (other entries are ignored).
+    mask : (M, N) bool ndarray
+
+    Returns
+    -------
+    image : (M, N, C) float32 ndarray
+        Exact at the known pixels; elsewhere a blend of 2x2-box averages over
+        ever coarser levels, upsampled bilinearly. Linear time, unlike a
+        triangulation: a few tens of milliseconds for 1.5 megapixels.
+    """
+    w = mask.astype(np.float32)
+    s = np.where(mask[..., None], values, 0).astype(np.float32)
+    levels = [(s, w)]
+    while s.shape[0] > 1 or s.shape[1] > 1:
+        s, w = _pull(s, w)
+        levels.append((s, w))
+    top_s, top_w = levels[-1]
+    img = np.where(top_w[..., None] > 0, top_s / np.maximum(top_w[..., None], 1e-30), 0).astype(np.float32)
+    for s, w in reversed(levels[:-1]):
+        img = _push(s, w, img)
+    return img

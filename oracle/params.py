@@ -17,7 +17,7 @@ import numpy as np
 from .errors import SamplerError
 
 __all__ = ["Param", "number", "integer", "power_of_two", "choice", "flag", "optional_flag", "confidence",
-           "defaults", "validate"]
+           "share_or_auto", "defaults", "validate"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +101,12 @@ def optional_flag():
 def confidence():
     """An integer number of passes >= 1, or ``'auto'`` (confidence relocation, Guo 98 sec. 5)."""
     return Check(lambda v: v == "auto" or (_is_integer(v) and v >= 1), "an integer >= 1 or 'auto'", refused=0)
+
+
+def share_or_auto(*, min=0.0):
+    """A share in ``[min, 1]``, or ``'auto'`` (the plugin decides as it goes)."""
+    return Check(lambda v: v == "auto" or (_is_number(v) and _in(v, min, 1)),
+                 f"a number in [{min:g}, 1] or 'auto'", refused=min - 1)
 
 
 def defaults(declared):
