@@ -208,9 +208,9 @@ class DCMSampler(Sampler):
         "texture": Param(0.0, number(min=0, max=1)),
         "early_smooth": Param(0, integer(min=0)),
         "tail": Param(0.0, number(min=0, max=100)),
-        "tail_err": Param(1.0, number(min=0)),
+        "tail_err": Param(1.5, number(min=0)),
         "tail_gap": Param(2.0, number(min=0)),
-        "tail_share": Param(1.0, share_or_auto(min=0.05)),
+        "tail_share": Param("auto", share_or_auto(min=0.05)),
         "tail_fill": Param("linear", choice("linear", "pullpush")),
     }
 

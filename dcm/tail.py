@@ -27,6 +27,9 @@ from oracle.reconstruct import linear_fill
 
 from .contour import LUMA
 
+# coarsest pull-push level of the residual fill (a 4x4 box)
+_PULL_LEVELS = 2
+
 __all__ = ["tile_index", "tile_range", "draw_batch", "residual_image", "pull_push", "Tail"]
 
 
@@ -82,7 +85,8 @@ def residual_image(base, values, mask, *, fill="linear"):
     """
     rows, cols = np.nonzero(mask)
     if fill == "pullpush":
-        img = base + pull_push(values - base, mask)
+        # a residual reaches about 4 pixels: as good as 8 on office and Garden, and it smears less across edges
+        img = base + pull_push(values - base, mask, levels=_PULL_LEVELS)
     else:
         res = values[rows, cols] - base[rows, cols]
         img = base + linear_fill(rows, cols, res, mask.shape)
@@ -202,7 +206,7 @@ def _push(s, w, coarse):
     return out
 
 
-def pull_push(values, mask):
+def pull_push(values, mask, *, levels=None):
     """Scattered-data interpolation of ``values`` known at ``mask`` by pull-push (Gortler et al. 1996).
 
     Parameters
@@ -210,6 +214,10 @@ def pull_push(values, mask):
     values : (M, N, C) float32 ndarray
         Known where ``mask`` is set (other entries are ignored).
     mask : (M, N) bool ndarray
+    levels : int, optional, keyword-only
+        Coarsest level (a ``2**levels`` box); None goes to one pixel. A pixel
+        with no known pixel within that box gets 0, so a value reaches no
+        further than about ``2**levels`` pixels.
 
     Returns
     -------
@@ -220,12 +228,12 @@ def pull_push(values, mask):
     """
     w = mask.astype(np.float32)
     s = np.where(mask[..., None], values, 0).astype(np.float32)
-    levels = [(s, w)]
-    while s.shape[0] > 1 or s.shape[1] > 1:
+    pyr = [(s, w)]
+    while (s.shape[0] > 1 or s.shape[1] > 1) and (levels is None or len(pyr) <= levels):
         s, w = _pull(s, w)
-        levels.append((s, w))
-    top_s, top_w = levels[-1]
+        pyr.append((s, w))
+    top_s, top_w = pyr[-1]
     img = np.where(top_w[..., None] > 0, top_s / np.maximum(top_w[..., None], 1e-30), 0).astype(np.float32)
-    for s, w in reversed(levels[:-1]):
+    for s, w in reversed(pyr[:-1]):
         img = _push(s, w, img)
     return img

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dcm import DCMSampler
-from dcm.tail import draw_batch, residual_image, tile_index, tile_range
+from dcm.tail import draw_batch, pull_push, residual_image, tile_index, tile_range
 from oracle import PixelOracle, Reference, SamplerError
 
 
@@ -90,7 +90,7 @@ def test_tail_samples_where_dcm_is_wrong():
     assert np.abs(s.reconstruct() - img).mean() < err_before
 
 
-@pytest.mark.parametrize("share", [1.0, 0.5])
+@pytest.mark.parametrize("share", [1.0, 0.5, "auto"])
 def test_tail_order_does_not_depend_on_the_steps(share):
     img, _ = _ramp_with_texture()
     n = img.size // 3
@@ -103,7 +103,7 @@ def test_tail_order_does_not_depend_on_the_steps(share):
     np.testing.assert_array_equal(one.reconstruct(), many.reconstruct())
 
 
-@pytest.mark.parametrize("share", [1.0, 0.5])
+@pytest.mark.parametrize("share", [1.0, 0.5, "auto"])
 def test_tail_ends_exact(share):
     img, _ = _ramp_with_texture((21, 35))
     s = DCMSampler(tail=8, tail_share=share).bind(PixelOracle(Reference(img)), seed=0)
@@ -115,7 +115,7 @@ def test_tail_ends_exact(share):
 def test_a_shared_tail_keeps_dcms_schedule_going():
     img, _ = _ramp_with_texture()
     n = img.size // 3
-    frozen = DCMSampler(tail=6).bind(PixelOracle(Reference(img)), seed=0)
+    frozen = DCMSampler(tail=6, tail_share=1).bind(PixelOracle(Reference(img)), seed=0)
     shared = DCMSampler(tail=6, tail_share=0.5).bind(PixelOracle(Reference(img)), seed=0)
     for s in (frozen, shared):
         s.run_to(int(0.3 * n))
@@ -135,3 +135,50 @@ def test_tail_share_is_checked(bad):
 def test_tail_share_is_checked(bad):
     with pytest.raises(SamplerError, match="tail"):
         DCMSampler(tail=bad)
+
+
+def test_pull_push_is_exact_at_known_pixels_and_on_a_constant():
+    rng = np.random.default_rng(1)
+    vals = rng.uniform(0, 3, (37, 53, 3)).astype(np.float32)
+    mask = rng.random((37, 53)) < 0.1
+    out = pull_push(vals, mask)
+    np.testing.assert_array_equal(out[mask], vals[mask])
+    const = np.full_like(vals, 0.25)
+    np.testing.assert_allclose(pull_push(const, mask), const, rtol=1e-6)
+    one = np.zeros((37, 53), bool)
+    one[5, 7] = True
+    np.testing.assert_allclose(pull_push(vals, one), np.broadcast_to(vals[5, 7], vals.shape), rtol=1e-6)
+
+
+def test_pull_push_follows_a_ramp_between_its_samples():
+    r, c = np.mgrid[0:64, 0:64]
+    ramp = np.repeat((0.01 * r + 0.02 * c)[..., None], 3, axis=2).astype(np.float32)
+    mask = np.random.default_rng(2).random((64, 64)) < 0.1
+    err = np.abs(pull_push(ramp, mask) - ramp).mean()
+    assert err < 0.05 * np.abs(ramp - ramp.mean()).mean()
+
+
+def test_both_residual_fills_end_close():
+    img, _ = _ramp_with_texture()
+    n = img.size // 3
+    out = {}
+    for fill in ("linear", "pullpush"):
+        s = DCMSampler(tail=6, tail_fill=fill).bind(PixelOracle(Reference(img)), seed=0)
+        s.run_to(int(0.3 * n))
+        out[fill] = np.abs(s.reconstruct() - img).mean()
+    assert out["pullpush"] < 1.25 * out["linear"]
+
+
+def test_auto_share_stays_in_its_bounds_and_moves():
+    img, _ = _ramp_with_texture((96, 120))
+    n = img.size // 3
+    s = DCMSampler(tail=6, tail_share="auto").bind(PixelOracle(Reference(img)), seed=0)
+    shares = []
+    while s.oracle.n_evaluated < int(0.4 * n):
+        s.step(n // 200)
+        if s._tail is not None:
+            shares.append(s._share)
+    assert all(0.2 <= x <= 0.9 for x in shares)
+    assert len(set(shares)) > 2  # it follows the residuals, not a constant
+    with pytest.raises(SamplerError, match="tail_share"):
+        DCMSampler(tail_share="always")
