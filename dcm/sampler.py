@@ -212,6 +212,7 @@ class DCMSampler(Sampler):
         "tail_gap": Param(2.0, number(min=0)),
         "tail_share": Param("auto", share_or_auto(min=0.05)),
         "tail_fill": Param("linear", choice("linear", "pullpush")),
+        "tail_gain": Param(False, flag()),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -1086,7 +1087,8 @@ class DCMSampler(Sampler):
             rows, cols = np.nonzero(self._mask)
             return nearest_fill(rows, cols, self._vals[rows, cols], self.shape)
         if self._tail is not None:
-            return residual_image(self._tail_base(), self._vals, self._mask, fill=self.config["tail_fill"])
+            return residual_image(self._tail_base(), self._vals, self._mask, fill=self.config["tail_fill"],
+                                  gain=self.config["tail_gain"])
         img = self._paint_image()
         overlay(img, self._vals, self._mask)
         return img

@@ -29,6 +29,8 @@ from .contour import LUMA
 
 # coarsest pull-push level of the residual fill (a 4x4 box)
 _PULL_LEVELS = 2
+# largest relative residual spread by the gain fill
+_GAIN_MAX = 4.0
 
 __all__ = ["tile_index", "tile_range", "draw_batch", "residual_image", "pull_push", "Tail"]
 
@@ -64,7 +66,7 @@ def draw_batch(weight, k, rng):
     return live[pick[np.argsort(keys[pick], kind="stable")]]
 
 
-def residual_image(base, values, mask, *, fill="linear"):
+def residual_image(base, values, mask, *, fill="linear", gain=False):
     """``base`` plus the interpolation of ``values - base`` at the pixels of ``mask``.
 
     Parameters
@@ -84,12 +86,20 @@ def residual_image(base, values, mask, *, fill="linear"):
         the interpolated residual would make it negative.
     """
     rows, cols = np.nonzero(mask)
+    if gain:
+        # a relative residual, so a correction never lights a pixel the base has black
+        eps = 1e-3 * max(float(base.mean()), 1e-12)
+        ok = base > eps
+        res = np.where(ok, values / np.where(ok, base, 1.0) - 1.0, 0.0).astype(np.float32)
+        res = np.clip(res, -1.0, _GAIN_MAX)
+    else:
+        res = values - base
     if fill == "pullpush":
         # a residual reaches about 4 pixels: as good as 8 on office and Garden, and it smears less across edges
-        img = base + pull_push(values - base, mask, levels=_PULL_LEVELS)
+        corr = pull_push(res, mask, levels=_PULL_LEVELS)
     else:
-        res = values[rows, cols] - base[rows, cols]
-        img = base + linear_fill(rows, cols, res, mask.shape)
+        corr = linear_fill(rows, cols, res[rows, cols], mask.shape)
+    img = base * (1.0 + corr) if gain else base + corr
     np.maximum(img, 0.0, out=img, where=img < 0)
     img[rows, cols] = values[rows, cols]
     return img
