@@ -211,8 +211,8 @@ class DCMSampler(Sampler):
         "tail_err": Param(1.5, number(min=0)),
         "tail_gap": Param(2.0, number(min=0)),
         "tail_share": Param("auto", share_or_auto(min=0.05)),
-        "tail_fill": Param("linear", choice("linear", "pullpush")),
-        "tail_gain": Param(False, flag()),
+        "tail_fill": Param("pullpush", choice("linear", "pullpush")),
+        "tail_gain": Param(True, flag()),
     }
 
     # slices of one chunk's first-order test; 4 chunks x 4 slices keep the 16 slices per level measured
@@ -358,8 +358,7 @@ class DCMSampler(Sampler):
     def _begin_tail(self):
         """Freeze DCM's image as the tail's base (``tail``; :mod:`dcm.tail`)."""
         H, W = self.shape
-        self._mark("start_tail")
-        self.stage = "tail"
+        self._mark("start_tail")  # ``stage`` goes on naming the stage of DCM's own schedule
         self._tail = Tail(self._reconstruct(), self._mask.copy(), tile=self.block, err_pow=self.config["tail_err"],
                           gap_pow=self.config["tail_gap"], batch=max(1, -(-H * W // self._TAIL_BATCHES)))
         self._tail_mask = np.zeros((H, W), np.bool_)
@@ -1167,6 +1166,6 @@ class DCMPaperSampler(DCMSampler):
     name = "dcm-paper"
     # dcm's declarations with the paper's values as defaults; the checks are dcm's own.
     _PAPER = {"noise_k": 0.0, "order": "random", "chunks": 1, "quads": "cross", "abs_tc": 0.0, "probe": False,
-              "dense": 0.0, "peaks": 0.0, "fill": "bilinear"}
+              "dense": 0.0, "peaks": 0.0, "fill": "bilinear", "tail": 0.0}
     params = {**DCMSampler.params,
               **{k: dataclasses.replace(DCMSampler.params[k], default=v) for k, v in _PAPER.items()}}

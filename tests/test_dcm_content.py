@@ -82,12 +82,12 @@ def test_dcm_paper_is_dcm_with_every_departure_off():
     paper = registry.make_sampler("dcm-paper")
     assert paper.name == "dcm-paper"
     cfg = paper.config
-    assert (cfg["noise_k"], cfg["order"], cfg["chunks"], cfg["quads"], cfg["abs_tc"], cfg["probe"]) == (
-        0.0, "random", 1, "cross", 0.0, False)
+    assert (cfg["noise_k"], cfg["order"], cfg["chunks"], cfg["quads"], cfg["abs_tc"], cfg["probe"], cfg["tail"]) == (
+        0.0, "random", 1, "cross", 0.0, False, 0.0)
     img = spot_image()
     n = img.shape[0] * img.shape[1] // 8
     a = paper.bind(PixelOracle(Reference(img)), seed=3)
-    b = DCMSampler(noise_k=0, order="random", chunks=1, quads="cross", abs_tc=0, probe=False).bind(
+    b = DCMSampler(noise_k=0, order="random", chunks=1, quads="cross", abs_tc=0, probe=False, tail=0).bind(
         PixelOracle(Reference(img)), seed=3)
     a.run_to(n)
     b.run_to(n)

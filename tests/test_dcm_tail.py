@@ -73,7 +73,7 @@ def test_tail_begins_at_its_share_with_dcms_pixels_and_image_until_then():
         np.testing.assert_array_equal(tail.oracle.mask, plain.oracle.mask)
         np.testing.assert_array_equal(tail.reconstruct(), plain.reconstruct())
     tail.run_to(at + 1)
-    assert tail.stage == "tail" and tail.stage_marks["start_tail"] == at
+    assert tail.stage_marks["start_tail"] == at and tail._tail is not None
 
 
 def test_tail_samples_where_dcm_is_wrong():
