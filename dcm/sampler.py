@@ -148,6 +148,27 @@ class DCMSampler(Sampler):
         iteration's lazy evaluation and edge-block round before the next slice
         (see :meth:`_descend`; not in the paper, whose iterations run level by
         level); 0 = off, ``chunks`` = every slice.
+    tail : float
+        Percentage of the pixels from which the residual tail runs
+        (:mod:`dcm.tail`; not in the paper). Below it, the schedule is
+        unchanged. From it on, single pixels are drawn where DCM's image is
+        furthest off, and the image is DCM's corrected by their interpolated
+        residuals. 0 = off (the default: on the Mitsuba suite it costs FLIP
+        at 8 % and 30 %, docs/results/curve-diagnosis.md).
+    tail_err, tail_gap : float
+        Exponents of the tail's draw: the tile's mean residual, and the
+        distance to the nearest evaluated pixel.
+    tail_share : float or 'auto'
+        Share of the pixels after the switch that go to the tail; the rest
+        continue DCM's schedule. ``'auto'`` sets each cycle's share from how
+        wrong DCM's image was at each side's pixels of the last cycle
+        (0.2 to 0.9).
+    tail_fill : {'pullpush', 'linear'}
+        Interpolation of the residuals: pull-push over a 4x4 box (linear
+        time), or Delaunay.
+    tail_gain : bool
+        Relative residuals (``value / base - 1``), so a correction never
+        lights a pixel that DCM's image has black.
     order : {'contrast', 'random'}
         Order of edge blocks within an iteration (the paper does not say):
         by decreasing luminance range of their evaluated boundary pixels,

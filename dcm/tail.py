@@ -1,20 +1,23 @@
 """DCM's residual tail: past a share of the pixels, point samples where DCM's own image is furthest off.
 
-Not in the paper. DCM's schedule spends its budget on block boundaries, one
-pixel apart (Fig. 9), and on complex blocks' quad boundaries; past about 8 %
-of the pixels the error sits inside blocks that get no pixel until the next
-iteration (docs/results/curve-diagnosis.md). The tail freezes DCM's image
-at the switch, the *base*, and from then on evaluates single pixels drawn
-in batches, with probability proportional to::
+Not in the paper. DCM's schedule spends its budget on block boundaries one
+pixel apart (Fig. 9) and on the quad boundaries of complex blocks. Past
+about 8 % of the pixels the error sits inside blocks that get no pixel until
+the next iteration (docs/results/curve-diagnosis.md). From the switch on,
+the tail draws single pixels in batches, with probability proportional to::
 
     err[tile] ** err_pow * gap ** gap_pow
 
-``err`` is the mean absolute luminance residual (evaluated minus base) of
-the tail pixels seen in the pixel's ``tile x tile`` block, or the base's
-luminance range there before any; ``gap`` is the pixel's distance to the
-nearest evaluated pixel, which spreads a batch like a stratified pattern.
-The image is the base plus the Delaunay-linear interpolation of the
-residuals (zero at the pixels DCM evaluated, whose values the base holds).
+- ``err`` is the mean absolute luminance residual (evaluated minus DCM's
+  image, the *base*) of the tail pixels seen in the pixel's ``tile x tile``
+  block, or the base's luminance range there before any.
+- ``gap`` is the pixel's distance to the nearest evaluated pixel, which
+  spreads a batch like a stratified pattern.
+
+The image is the base corrected by the interpolated residuals. They are zero
+at the pixels DCM evaluated, whose values the base holds. The residual is
+additive or relative (``gain``), and it is interpolated by Delaunay or by
+pull-push.
 """
 
 from __future__ import annotations
