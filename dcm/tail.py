@@ -88,24 +88,53 @@ def residual_image(base, values, mask, *, fill="linear", gain=False):
         Evaluated pixels hold their values; radiance is clipped at 0 where
         the interpolated residual would make it negative.
     """
-    rows, cols = np.nonzero(mask)
     if gain:
         # a relative residual, so a correction never lights a pixel the base has black
-        eps = 1e-3 * max(float(base.mean()), 1e-12)
-        ok = base > eps
-        res = np.where(ok, values / np.where(ok, base, 1.0) - 1.0, 0.0).astype(np.float32)
-        res = np.clip(res, -1.0, _GAIN_MAX)
+        eps = np.float32(1e-3 * max(float(base.mean()), 1e-12))
+        res = _gain_residual(base, values, mask, eps, np.float32(_GAIN_MAX))
     else:
         res = values - base
     if fill == "pullpush":
         # a residual reaches about 4 pixels: as good as 8 on office and Garden, and it smears less across edges
         corr = pull_push(res, mask, levels=_PULL_LEVELS)
     else:
+        rows, cols = np.nonzero(mask)
         corr = linear_fill(rows, cols, res[rows, cols], mask.shape)
-    img = base * (1.0 + corr) if gain else base + corr
-    np.maximum(img, 0.0, out=img, where=img < 0)
-    img[rows, cols] = values[rows, cols]
-    return img
+    return _compose(base, corr, values, mask, gain)
+
+
+@numba.njit(cache=True, parallel=True)
+def _gain_residual(base, values, mask, eps, gmax):
+    """``values / base - 1`` clipped to ``[-1, gmax]`` at the pixels of ``mask`` where ``base > eps``, else 0."""
+    h, w, C = base.shape
+    out = np.zeros((h, w, C), np.float32)
+    one = np.float32(1.0)
+    for r in numba.prange(h):
+        for c in range(w):
+            if mask[r, c]:
+                for k in range(C):
+                    b = base[r, c, k]
+                    if b > eps:
+                        out[r, c, k] = min(max(values[r, c, k] / b - one, -one), gmax)
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _compose(base, corr, values, mask, gain):
+    """The corrected base (times ``1 + corr`` or plus ``corr``), at least 0, with the evaluated pixels' values."""
+    h, w, C = base.shape
+    out = np.empty((h, w, C), np.float32)
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    for r in numba.prange(h):
+        for c in range(w):
+            for k in range(C):
+                if mask[r, c]:
+                    out[r, c, k] = values[r, c, k]
+                else:
+                    v = base[r, c, k] * (one + corr[r, c, k]) if gain else base[r, c, k] + corr[r, c, k]
+                    out[r, c, k] = v if v >= zero else zero
+    return out
 
 
 class Tail:
@@ -165,37 +194,43 @@ class Tail:
         self.last_err = float(d.mean()) if d.size else None
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _pull(s, w):
-    """One pull level: 2x2 sums of ``s`` (h, w, C) and of ``w`` (h, w); weights clamped at 1 (Gortler et al.)."""
+    """One pull level: 2x2 sums of ``s`` (h, w, C) and of ``w`` (h, w); weights clamped at 1 (Gortler et al.).
+
+    ``s`` is read only where ``w > 0``.
+    """
     h, wd, C = s.shape
     h2, w2 = (h + 1) // 2, (wd + 1) // 2
     s2 = np.zeros((h2, w2, C), np.float32)
     w2a = np.zeros((h2, w2), np.float32)
-    for r in range(h):
-        for c in range(wd):
-            wt = w[r, c]
-            if wt > 0:
-                w2a[r // 2, c // 2] += wt
-                for k in range(C):
-                    s2[r // 2, c // 2, k] += s[r, c, k]
-    for r in range(h2):
+    for rr in numba.prange(h2):
+        for r in range(2 * rr, min(2 * rr + 2, h)):
+            for c in range(wd):
+                wt = w[r, c]
+                if wt > 0:
+                    w2a[rr, c // 2] += wt
+                    for k in range(C):
+                        s2[rr, c // 2, k] += s[r, c, k]
         for c in range(w2):
-            wt = w2a[r, c]
+            wt = w2a[rr, c]
             if wt > 1:
                 for k in range(C):
-                    s2[r, c, k] /= wt
-                w2a[r, c] = 1.0
+                    s2[rr, c, k] /= wt
+                w2a[rr, c] = 1.0
     return s2, w2a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _push(s, w, coarse):
-    """One push level: ``s / w`` where the weight is full, blended with the bilinear coarse value elsewhere."""
+    """One push level: ``s / w`` where the weight is full, blended with the bilinear coarse value elsewhere.
+
+    ``s`` is read only where ``w > 0``.
+    """
     h, wd, C = s.shape
     hc, wc = coarse.shape[0], coarse.shape[1]
     out = np.empty((h, wd, C), np.float32)
-    for r in range(h):
+    for r in numba.prange(h):
         # fine pixel r sits at coarse coordinate (r - 0.5) / 2 (coarse pixel i covers fine 2i, 2i + 1)
         y = min(max((r - 0.5) / 2.0, 0.0), hc - 1.0)
         r0 = int(y)
@@ -240,7 +275,7 @@ def pull_push(values, mask, *, levels=None):
         triangulation: a few tens of milliseconds for 1.5 megapixels.
     """
     w = mask.astype(np.float32)
-    s = np.where(mask[..., None], values, 0).astype(np.float32)
+    s = np.ascontiguousarray(values, np.float32)  # the kernels read it only where w > 0
     pyr = [(s, w)]
     while (s.shape[0] > 1 or s.shape[1] > 1) and (levels is None or len(pyr) <= levels):
         s, w = _pull(s, w)

@@ -1,4 +1,8 @@
-"""Time of one ``reconstruct()`` on any scene or reference EXR at a few checkpoints (best of 3).
+"""Time of one ``reconstruct()`` on any scene or reference EXR at a few checkpoints (first call, best of 3).
+
+The first call after the pixels moved is what a run pays at a checkpoint: a
+sampler may cache work between calls (``dcm[tail=...]`` keeps DCM's image
+until DCM's own schedule moves on), and the best of 3 leaves that out.
 
 Usage::
 
@@ -31,8 +35,10 @@ def main(argv=None):
         s.bind(oracle, seed=0)
         for pct in (float(p) for p in a.pct.split(",")):
             s.run_to(int(pct / 100 * oracle.n_pixels))
-            best = min(_timed(s.reconstruct) for _ in range(3))
-            print(f"{spec} at {pct:g}% (stage {getattr(s, 'stage', '')}): reconstruct {1000 * best:.1f} ms")
+            first = _timed(s.reconstruct)
+            best = min([first] + [_timed(s.reconstruct) for _ in range(2)])
+            print(f"{spec} at {pct:g}% (stage {getattr(s, 'stage', '')}): reconstruct {1000 * first:.1f} ms first, "
+                  f"{1000 * best:.1f} ms best of 3")
 
 
 def _timed(fn):
