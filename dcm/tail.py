@@ -103,13 +103,13 @@ def residual_image(base, values, mask, *, fill="linear", gain=False):
     return _compose(base, corr, values, mask, gain)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _gain_residual(base, values, mask, eps, gmax):
     """``values / base - 1`` clipped to ``[-1, gmax]`` at the pixels of ``mask`` where ``base > eps``, else 0."""
     h, w, C = base.shape
     out = np.zeros((h, w, C), np.float32)
     one = np.float32(1.0)
-    for r in numba.prange(h):
+    for r in range(h):
         for c in range(w):
             if mask[r, c]:
                 for k in range(C):
@@ -119,14 +119,14 @@ def _gain_residual(base, values, mask, eps, gmax):
     return out
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _compose(base, corr, values, mask, gain):
     """The corrected base (times ``1 + corr`` or plus ``corr``), at least 0, with the evaluated pixels' values."""
     h, w, C = base.shape
     out = np.empty((h, w, C), np.float32)
     one = np.float32(1.0)
     zero = np.float32(0.0)
-    for r in numba.prange(h):
+    for r in range(h):
         for c in range(w):
             for k in range(C):
                 if mask[r, c]:
@@ -194,7 +194,7 @@ class Tail:
         self.last_err = float(d.mean()) if d.size else None
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _pull(s, w):
     """One pull level: 2x2 sums of ``s`` (h, w, C) and of ``w`` (h, w); weights clamped at 1 (Gortler et al.).
 
@@ -204,7 +204,7 @@ def _pull(s, w):
     h2, w2 = (h + 1) // 2, (wd + 1) // 2
     s2 = np.zeros((h2, w2, C), np.float32)
     w2a = np.zeros((h2, w2), np.float32)
-    for rr in numba.prange(h2):
+    for rr in range(h2):
         for r in range(2 * rr, min(2 * rr + 2, h)):
             for c in range(wd):
                 wt = w[r, c]
@@ -221,7 +221,7 @@ def _pull(s, w):
     return s2, w2a
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _push(s, w, coarse):
     """One push level: ``s / w`` where the weight is full, blended with the bilinear coarse value elsewhere.
 
@@ -230,7 +230,7 @@ def _push(s, w, coarse):
     h, wd, C = s.shape
     hc, wc = coarse.shape[0], coarse.shape[1]
     out = np.empty((h, wd, C), np.float32)
-    for r in numba.prange(h):
+    for r in range(h):
         # fine pixel r sits at coarse coordinate (r - 0.5) / 2 (coarse pixel i covers fine 2i, 2i + 1)
         y = min(max((r - 0.5) / 2.0, 0.0), hc - 1.0)
         r0 = int(y)
