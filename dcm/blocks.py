@@ -13,7 +13,7 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["lattice", "Level", "elementary_level", "quad_level", "subdivision_levels", "corner_flat"]
+__all__ = ["lattice", "Level", "elementary_level", "quad_level", "subdivision_levels", "corner_flat", "tile_index"]
 
 
 def lattice(n, s):
@@ -163,3 +163,10 @@ def corner_flat(level, idx, width):
     """Flat pixel indices of the four corners of blocks ``idx``, block by block."""
     r0, r1, c0, c1 = level.r0[idx], level.r1[idx], level.c0[idx], level.c1[idx]
     return np.stack([r0 * width + c0, r0 * width + c1, r1 * width + c0, r1 * width + c1], axis=1).ravel()
+
+
+def tile_index(shape, tile):
+    """(M, N) int64 ndarray: the raster index of each pixel's ``tile x tile`` tile, tiles from the top left corner."""
+    H, W = shape
+    tw = -(-W // tile)
+    return (np.arange(H)[:, None] // tile) * tw + (np.arange(W)[None, :] // tile)

@@ -350,6 +350,7 @@ class DCMSampler(Sampler):
             if self._tail_at is not None:
                 limit = min(limit, self._tail_at - self.oracle.n_evaluated)
             if not self._plan_step(limit):
+                self.finished = True
                 return
 
     def _plan_step(self, limit):
@@ -361,7 +362,6 @@ class DCMSampler(Sampler):
                 try:
                     q = next(self._plan)
                 except StopIteration:
-                    self.finished = True
                     self.stage = "done"
                     return False
                 self._queue = np.asarray(q, np.int64)
@@ -371,7 +371,7 @@ class DCMSampler(Sampler):
                 return True
             take = self._queue[self._qpos : self._qpos + (goal - self.oracle.n_evaluated)]
             done = self._evaluate_flat(take)
-            if self._tail is not None and done.size:
+            if self._tail is not None and self.config["tail_share"] == "auto" and done.size:
                 self._plan_new.append(done)
             self._qpos += take.size
         return True
@@ -400,7 +400,7 @@ class DCMSampler(Sampler):
         """
         new, self._plan_new = self._plan_new, []
         t = self._tail
-        if self.config["tail_share"] != "auto" or not new or t.last_err is None:
+        if not new or t.last_err is None:
             return
         flat = np.concatenate(new)
         r, c = np.divmod(flat, self.shape[1])
@@ -425,7 +425,6 @@ class DCMSampler(Sampler):
             if self._owed > 0 and self._plan_left:
                 before = self.oracle.n_evaluated
                 self._plan_left = self._plan_step(min(self._owed, self.oracle.remaining))
-                self.finished = False  # the tail still has pixels when DCM's schedule is done
                 spent = self.oracle.n_evaluated - before
                 self._plan_n += spent
                 self._owed = self._owed - spent if self._plan_left else 0
@@ -436,7 +435,7 @@ class DCMSampler(Sampler):
                     self._owed = int(round(t.batch * (1.0 - self._share) / self._share))
                     continue
                 self._update_share()
-                t.base = self._tail_base()
+                self._tail_base()  # DCM's image now, which the next batch's residuals are measured against
                 if t.next_batch(self._mask, self.rng).size == 0:
                     return
             take = t.queue[t.pos : t.pos + self.oracle.remaining]

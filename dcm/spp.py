@@ -43,7 +43,7 @@ from oracle.passes import PassLedger, half_buffer_error, pass_image, samples_per
 from oracle.protocol import Sampler, SamplerError
 from oracle.stats import LUMA_709_F64
 
-from .blocks import elementary_level
+from .blocks import elementary_level, tile_index
 
 __all__ = ["DCMSppSampler", "edge_pixels", "tile_mean"]
 
@@ -134,8 +134,7 @@ def tile_mean(values, tile):
     """
     v = np.asarray(values, np.float64)
     H, W = v.shape
-    tr, tc = np.arange(H) // tile, np.arange(W) // tile
-    key = (tr[:, None] * (tc[-1] + 1) + tc[None, :]).ravel()
+    key = tile_index((H, W), tile).ravel()
     sums = np.bincount(key, weights=v.ravel())
     counts = np.bincount(key)
     return (sums / counts)[key].reshape(H, W)

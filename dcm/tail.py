@@ -28,6 +28,7 @@ from scipy.ndimage import distance_transform_edt
 
 from oracle.reconstruct import linear_fill
 
+from .blocks import tile_index
 from .contour import LUMA
 
 # coarsest pull-push level of the residual fill (a 4x4 box)
@@ -35,14 +36,7 @@ _PULL_LEVELS = 2
 # largest relative residual spread by the gain fill
 _GAIN_MAX = 4.0
 
-__all__ = ["tile_index", "tile_range", "draw_batch", "residual_image", "pull_push", "Tail"]
-
-
-def tile_index(shape, tile):
-    """(M, N) int64 ndarray: the raster index of each pixel's ``tile x tile`` block."""
-    H, W = shape
-    tw = -(-W // tile)
-    return (np.arange(H)[:, None] // tile) * tw + (np.arange(W)[None, :] // tile)
+__all__ = ["tile_range", "draw_batch", "residual_image", "pull_push", "Tail"]
 
 
 def tile_range(luma, tiles, n_tiles):
@@ -70,7 +64,11 @@ def draw_batch(weight, k, rng):
 
 
 def residual_image(base, values, mask, *, fill="linear", gain=False):
-    """``base`` plus the interpolation of ``values - base`` at the pixels of ``mask``.
+    """``base`` corrected by the interpolated residuals of ``values`` at the pixels of ``mask``.
+
+    The residual is ``values - base``, added back, or with ``gain`` the
+    relative ``values / base - 1`` (0 where the base is black, clipped to
+    ``[-1, _GAIN_MAX]``), multiplied back.
 
     Parameters
     ----------

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from dcm import DCMSampler
-from dcm.tail import draw_batch, pull_push, residual_image, tile_index, tile_range
+from dcm.blocks import tile_index
+from dcm.tail import draw_batch, pull_push, residual_image, tile_range
 from oracle import PixelOracle, Reference, SamplerError
 
 
