@@ -1,7 +1,8 @@
 """How low the error can go at a pixel budget: a clairvoyant greedy sampler beside DCM, on one reference.
 
 Run: ``python -m studies.clairvoyant [--scene office --scene museum] [--quality default]
-[--checkpoints 4,6,8] [--rounds 200] [--grid 8] [--sampler dcm --sampler painter ...] [--json F]``.
+[--checkpoints 4,6,8] [--rounds 200] [--grid 8] [--spread 0,0.5] [--sampler dcm --sampler painter ...]
+[--json F]``.
 
 The clairvoyant sampler reads the reference, which no sampler may do, so it
 is a diagnostic and never registered. It starts from the corner grid of
@@ -13,6 +14,13 @@ do better), but no sampler that only sees what it evaluated can choose its
 pixels better than by the true error, so when DCM's figures sit above the
 paper's and so do the clairvoyant's, the scene at that size is harder than
 the paper's, not DCM worse than Guo's.
+
+``spread`` gives a share of each batch to the unevaluated pixels furthest
+from an evaluated one instead (farthest-point coverage, the placement of a
+lattice or of stratified sampling). Its greedy half follows L1, its spread
+half the gaps FLIP sees, so a sweep of ``spread`` from 0 to 1 traces what a
+placement that knows the answer can buy in one metric for the other
+(issue 24, "How far the curve's target is").
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ import json
 import sys
 
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
 from oracle.errors import ConfigError
 from oracle.io.files import atomic_write_text
@@ -36,6 +45,7 @@ from bench.run.sources import load_reference, output_image, reference_floor, sca
 __all__ = ["clairvoyant_series", "main"]
 
 _METRICS = ("rel_l1", "rel_l2", "flip")
+_SPREAD_PASSES = 4  # distance maps per batch for the spread share, so one batch does not fill one hole
 
 
 def _corner_grid(shape, step):
@@ -47,7 +57,17 @@ def _corner_grid(shape, step):
     return mask
 
 
-def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
+def _take_furthest(mask, k):
+    """Mark the ``k`` unevaluated pixels furthest from an evaluated one, in a few passes."""
+    for j in range(_SPREAD_PASSES):
+        kj = k * (j + 1) // _SPREAD_PASSES - k * j // _SPREAD_PASSES
+        if kj == 0:
+            continue
+        dist = distance_transform_edt(~mask)
+        mask.ravel()[np.argpartition(dist.ravel(), -kj)[-kj:]] = True
+
+
+def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1, spread=0.0):
     """Errors of the clairvoyant greedy sampler at each checkpoint.
 
     Parameters
@@ -65,6 +85,10 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
         Spacing of the starting corner grid (DCM's elementary block size).
     scale : int, keyword-only
         Filter-down factor from work to output image before scoring.
+    spread : float, keyword-only
+        Share in ``[0, 1]`` of each batch given to the unevaluated pixels
+        furthest from an evaluated one (the rest goes to the largest L1
+        error); 0 is the plain greedy probe, 1 farthest-point coverage.
 
     Returns
     -------
@@ -83,6 +107,8 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
         raise ValueError(f"rounds must be a positive integer, got {rounds!r}")
     if int(grid) != grid or grid < 1:
         raise ValueError(f"grid must be a positive integer, got {grid!r}")
+    if not 0.0 <= spread <= 1.0:
+        raise ValueError(f"spread must be in [0, 1], got {spread!r}")
     pts = parse_checkpoints(checkpoints)
     H, W = img.shape[:2]
     total = H * W
@@ -117,7 +143,11 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1):
             err = np.abs(linear_fill(r, c, img[r, c], (H, W)) - img).sum(axis=-1)
             err[mask] = -1.0
             k = int(min(batch, target[p] - n))
-            mask.ravel()[np.argpartition(err.ravel(), -k)[-k:]] = True
+            k_far = int(round(spread * k))
+            if k > k_far:
+                mask.ravel()[np.argpartition(err.ravel(), -(k - k_far))[-(k - k_far):]] = True
+            if k_far:
+                _take_furthest(mask, k_far)
             n += k
         out.append(score(mask, p))
     return out
@@ -139,6 +169,9 @@ def main(argv=None):
     ap.add_argument("--checkpoints", default="4,6,8", help="comma-separated percentages (default 4,6,8)")
     ap.add_argument("--rounds", type=int, default=200)
     ap.add_argument("--grid", type=int, default=8, help="spacing of the starting corner grid (default 8, DCM's)")
+    ap.add_argument("--spread", default="0",
+                    help="comma-separated shares in [0, 1] of each batch given to the pixels furthest from an "
+                         "evaluated one; one probe each (default 0, the plain greedy probe)")
     ap.add_argument("--sampler", action="append", help="sampler scored beside it, seed 0 (repeatable; default dcm)")
     ap.add_argument("--json", help="also write the rows to this JSON file (rewritten after each scene)")
     args = ap.parse_args(argv)
@@ -150,6 +183,13 @@ def main(argv=None):
         ap.error(f"--rounds must be a positive integer, got {args.rounds}")
     if args.grid < 1:
         ap.error(f"--grid must be a positive integer, got {args.grid}")
+    try:
+        spreads = [float(v) for v in args.spread.split(",")]
+    except ValueError:
+        ap.error(f"--spread: comma-separated numbers in [0, 1], got {args.spread!r}")
+    if not all(0.0 <= v <= 1.0 for v in spreads):
+        ap.error(f"--spread: every share must be in [0, 1], got {args.spread!r}")
+    spreads = list(dict.fromkeys(spreads))
     specs = args.sampler or ["dcm"]
     for spec in specs:
         try:
@@ -165,34 +205,42 @@ def main(argv=None):
         ref, _ = load_reference(src, progress=True)
         scale = scale_of(ref)
         H, W = ref.shape
-        print(f"{src.label} ({H}x{W} work px, output / {scale}): clairvoyant greedy, {args.rounds} rounds ...",
-              file=sys.stderr, flush=True)
-        clair = clairvoyant_series(ref.radiance, pts, rounds=args.rounds, grid=args.grid, scale=scale)
+        clairs = {}
+        for spread in spreads:
+            print(f"{src.label} ({H}x{W} work px, output / {scale}): clairvoyant greedy, {args.rounds} rounds, "
+                  f"spread {spread:g} ...", file=sys.stderr, flush=True)
+            clairs[spread] = clairvoyant_series(ref.radiance, pts, rounds=args.rounds, grid=args.grid, scale=scale,
+                                                spread=spread)
         series = {}
         for spec in specs:
             print(f"{src.label}: {spec} (seed 0) ...", file=sys.stderr, flush=True)
             series[spec] = _sampler_series(ref, pts, spec, scale=scale, label=src.label)
         floor = reference_floor(ref, scale=scale, names=_METRICS)
         fl = "n/a" if floor is None else "/".join(f"{floor[k]:.4f}" for k in _METRICS)
-        print(f"\n{src.label}, {H}x{W}, grid {args.grid}, noise floor (rel L1/L2/FLIP) {fl}")
-        print(f"{'pct':>5}  {'clairvoyant L1/L2/FLIP':>22}" + "".join(f"  {spec + ' L1/L2/FLIP':>22}" for spec in specs)
-              + "".join(f"  {spec} / clairvoyant (L1)" for spec in specs))
 
         def trio(m):
             return "/".join(f"{m[k]:.4f}" for k in _METRICS)
 
-        for i, c in enumerate(clair):
-            line = f"{c['evaluated_pct']:5g}  {trio(c):>22}"
-            line += "".join(f"  {trio(series[spec][i]):>22}" for spec in specs)
-            line += "".join(f"  {series[spec][i]['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}" for spec in specs)
-            print(line)
-            row = {"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
-                   "grid": args.grid, **c}
-            for spec in specs:
-                row.update({f"{spec}_{k}": series[spec][i][k] for k in _METRICS})
-            for k in _METRICS:
-                row[f"floor_{k}"] = None if floor is None else floor[k]
-            rows.append(row)
+        for spread, clair in clairs.items():
+            print(f"\n{src.label}, {H}x{W}, grid {args.grid}, spread {spread:g}, noise floor (rel L1/L2/FLIP) {fl}")
+            print(f"{'pct':>5}  {'clairvoyant L1/L2/FLIP':>22}"
+                  + "".join(f"  {spec + ' L1/L2/FLIP':>22}" for spec in specs)
+                  + "".join(f"  {spec} / clairvoyant (L1)" for spec in specs)
+                  + "  clairvoyant / best named (L1, FLIP)")
+            for i, c in enumerate(clair):
+                line = f"{c['evaluated_pct']:5g}  {trio(c):>22}"
+                line += "".join(f"  {trio(series[spec][i]):>22}" for spec in specs)
+                line += "".join(f"  {series[spec][i]['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}" for spec in specs)
+                best = {k: min(series[spec][i][k] for spec in specs) for k in ("rel_l1", "flip")}
+                line += "  " + ", ".join(f"{c[k] / max(best[k], 1e-12):.2f}" for k in ("rel_l1", "flip"))
+                print(line)
+                row = {"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
+                       "grid": args.grid, "spread": spread, **c}
+                for spec in specs:
+                    row.update({f"{spec}_{k}": series[spec][i][k] for k in _METRICS})
+                for k in _METRICS:
+                    row[f"floor_{k}"] = None if floor is None else floor[k]
+                rows.append(row)
         if args.json:
             # after every scene: a long run that is interrupted keeps the scenes it finished
             atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")

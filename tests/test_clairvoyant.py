@@ -117,3 +117,45 @@ def test_main_scores_named_samplers_and_a_coarser_grid(tmp_path, capsys, scene_l
     with pytest.raises(SystemExit):
         main(["--scene", str(path), "--sampler", "nosuch"])
     assert "--sampler" in capsys.readouterr().err
+
+
+def test_spread_covers_the_gaps_and_greedy_finds_the_edge(slanted_step):
+    # on a step edge, greedy puts its pixels on the edge; full spread puts them where the gaps are widest
+    img = slanted_step((48, 64), np.pi - 0.6, (24, 32))
+    greedy, = clairvoyant_series(img, [10], rounds=6)
+    spread, = clairvoyant_series(img, [10], rounds=6, spread=1.0)
+    assert greedy["n_evaluated"] == spread["n_evaluated"]
+    assert greedy["rel_l1"] < 0.5 * spread["rel_l1"]
+
+
+def test_spread_one_is_a_lattice_on_a_flat_image():
+    # with nothing to be greedy about, full spread fills the widest holes: every 8x8 cell gets its centre
+    img = np.full((33, 41, 3), 0.5, np.float32)
+    from studies.clairvoyant import _corner_grid, _take_furthest
+    mask = _corner_grid((33, 41), 8)
+    n_cells = 4 * 5
+    _take_furthest(mask, n_cells)
+    added = np.argwhere(mask & ~_corner_grid((33, 41), 8))
+    cells = {(r // 8, c // 8) for r, c in added}
+    assert len(added) == n_cells and len(cells) == n_cells
+    assert all(2 <= r % 8 <= 6 and 2 <= c % 8 <= 6 for r, c in added)
+
+
+def test_bad_spread(scene_like):
+    with pytest.raises(ValueError, match="spread"):
+        clairvoyant_series(scene_like((20, 20)).radiance, [6], spread=1.5)
+    with pytest.raises(SystemExit):
+        main(["--spread", "0,2"])
+
+
+def test_main_prints_one_table_per_spread(tmp_path, capsys, scene_like):
+    ref = scene_like((36, 54))
+    path = tmp_path / "tiny.exr"
+    write_reference(path, ref)
+    out = tmp_path / "rows.json"
+    assert main(["--scene", str(path), "--checkpoints", "12", "--rounds", "3", "--spread", "0,0.5",
+                 "--sampler", "random", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "spread 0," in text and "spread 0.5," in text and "best named" in text
+    rows = json.loads(out.read_text())
+    assert [r["spread"] for r in rows] == [0.0, 0.5]
