@@ -173,6 +173,8 @@ def main(argv=None):
                     help="comma-separated shares in [0, 1] of each batch given to the pixels furthest from an "
                          "evaluated one; one probe each (default 0, the plain greedy probe)")
     ap.add_argument("--sampler", action="append", help="sampler scored beside it, seed 0 (repeatable; default dcm)")
+    ap.add_argument("--best-of", help="comma-separated named samplers that the last column compares the probe with "
+                                      "(default: all of them)")
     ap.add_argument("--json", help="also write the rows to this JSON file (rewritten after each scene)")
     args = ap.parse_args(argv)
     try:
@@ -196,6 +198,9 @@ def main(argv=None):
             make_sampler(spec)
         except (ConfigError, ValueError) as e:
             ap.error(f"--sampler: {e}")
+    best_of = specs if args.best_of is None else args.best_of.split(",")
+    if not set(best_of) <= set(specs):
+        ap.error(f"--best-of: {sorted(set(best_of) - set(specs))} not among the --sampler specs {specs}")
     try:
         sources = [scene_source(s, quality=args.quality) for s in (args.scene or ["office", "museum"])]
     except (ValueError, OSError) as e:
@@ -226,12 +231,12 @@ def main(argv=None):
             print(f"{'pct':>5}  {'clairvoyant L1/L2/FLIP':>22}"
                   + "".join(f"  {spec + ' L1/L2/FLIP':>22}" for spec in specs)
                   + "".join(f"  {spec} / clairvoyant (L1)" for spec in specs)
-                  + "  clairvoyant / best named (L1, FLIP)")
+                  + f"  clairvoyant / best of {','.join(best_of)} (L1, FLIP)")
             for i, c in enumerate(clair):
                 line = f"{c['evaluated_pct']:5g}  {trio(c):>22}"
                 line += "".join(f"  {trio(series[spec][i]):>22}" for spec in specs)
                 line += "".join(f"  {series[spec][i]['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}" for spec in specs)
-                best = {k: min(series[spec][i][k] for spec in specs) for k in ("rel_l1", "flip")}
+                best = {k: min(series[spec][i][k] for spec in best_of) for k in ("rel_l1", "flip")}
                 line += "  " + ", ".join(f"{c[k] / max(best[k], 1e-12):.2f}" for k in ("rel_l1", "flip"))
                 print(line)
                 row = {"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,

@@ -156,6 +156,12 @@ def test_main_prints_one_table_per_spread(tmp_path, capsys, scene_like):
     assert main(["--scene", str(path), "--checkpoints", "12", "--rounds", "3", "--spread", "0,0.5",
                  "--sampler", "random", "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "spread 0," in text and "spread 0.5," in text and "best named" in text
+    assert "spread 0," in text and "spread 0.5," in text and "best of random" in text
     rows = json.loads(out.read_text())
     assert [r["spread"] for r in rows] == [0.0, 0.5]
+    assert main(["--scene", str(path), "--checkpoints", "12", "--rounds", "3", "--sampler", "random",
+                 "--sampler", "painter", "--best-of", "painter"]) == 0
+    assert "best of painter (L1, FLIP)" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["--scene", str(path), "--sampler", "random", "--best-of", "adaptive"])
+    assert "--best-of" in capsys.readouterr().err
