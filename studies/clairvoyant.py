@@ -41,6 +41,7 @@ from bench.run.config import parse_checkpoints
 from bench.run.registry import make_sampler
 from bench.run.single import run_one
 from bench.run.sources import load_reference, output_image, reference_floor, scale_of, scene_source
+from studies.geomean import floored_ratio
 
 __all__ = ["clairvoyant_series", "main"]
 
@@ -231,13 +232,21 @@ def main(argv=None):
             print(f"{'pct':>5}  {'clairvoyant L1/L2/FLIP':>22}"
                   + "".join(f"  {spec + ' L1/L2/FLIP':>22}" for spec in specs)
                   + "".join(f"  {spec} / clairvoyant (L1)" for spec in specs)
-                  + f"  clairvoyant / best of {','.join(best_of)} (L1, FLIP)")
+                  + f"  clairvoyant / best of {','.join(best_of)} (L1, FLIP, floor rule)"
+                  + "".join(f"  {spec} / best (L1, FLIP)" for spec in specs if spec not in best_of))
             for i, c in enumerate(clair):
                 line = f"{c['evaluated_pct']:5g}  {trio(c):>22}"
                 line += "".join(f"  {trio(series[spec][i]):>22}" for spec in specs)
                 line += "".join(f"  {series[spec][i]['rel_l1'] / max(c['rel_l1'], 1e-12):.2f}" for spec in specs)
                 best = {k: min(series[spec][i][k] for spec in best_of) for k in ("rel_l1", "flip")}
-                line += "  " + ", ".join(f"{c[k] / max(best[k], 1e-12):.2f}" for k in ("rel_l1", "flip"))
+
+                def vs_best(m):
+                    # the leaderboard's rule: below the reference's noise floor two errors are a tie
+                    return ", ".join(f"{floored_ratio(m[k], best[k], floor[k] if floor else 0.0):.2f}"
+                                     for k in ("rel_l1", "flip"))
+
+                line += f"  {vs_best(c)}" + "".join(f"  {vs_best(series[spec][i])}" for spec in specs
+                                                    if spec not in best_of)
                 print(line)
                 row = {"scene": src.label, "quality": src.quality, "work_shape": [H, W], "rounds": args.rounds,
                        "grid": args.grid, "spread": spread, **c}

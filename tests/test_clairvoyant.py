@@ -161,7 +161,8 @@ def test_main_prints_one_table_per_spread(tmp_path, capsys, scene_like):
     assert [r["spread"] for r in rows] == [0.0, 0.5]
     assert main(["--scene", str(path), "--checkpoints", "12", "--rounds", "3", "--sampler", "random",
                  "--sampler", "painter", "--best-of", "painter"]) == 0
-    assert "best of painter (L1, FLIP)" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "best of painter (L1, FLIP, floor rule)" in text and "random / best (L1, FLIP)" in text
     with pytest.raises(SystemExit):
         main(["--scene", str(path), "--sampler", "random", "--best-of", "adaptive"])
     assert "--best-of" in capsys.readouterr().err
