@@ -158,6 +158,10 @@ class DCMSampler(Sampler):
     tail_err, tail_gap : float
         Exponents of the tail's draw: the tile's mean residual, and the
         distance to the nearest evaluated pixel.
+    tail_explore : float
+        An unsampled tile's residual counts at least this many times the
+        mean residual of the tail's pixels so far (0: its luminance range in
+        DCM's image alone, so a flat tile is drawn only at a floor rate).
     tail_share : float or 'auto'
         Share of the pixels after the switch that go to the tail; the rest
         continue DCM's schedule. ``'auto'`` sets each cycle's share from how
@@ -231,6 +235,7 @@ class DCMSampler(Sampler):
         "tail": Param(0.0, number(min=0, max=100)),
         "tail_err": Param(1.5, number(min=0)),
         "tail_gap": Param(2.0, number(min=0)),
+        "tail_explore": Param(0.0, number(min=0)),
         "tail_share": Param("auto", share_or_auto(min=0.05)),
         "tail_fill": Param("pullpush", choice("linear", "pullpush")),
         "tail_gain": Param(True, flag()),
@@ -381,7 +386,8 @@ class DCMSampler(Sampler):
         H, W = self.shape
         self._mark("start_tail")  # ``stage`` goes on naming the stage of DCM's own schedule
         self._tail = Tail(self._reconstruct(), self._mask.copy(), tile=self.block, err_pow=self.config["tail_err"],
-                          gap_pow=self.config["tail_gap"], batch=max(1, -(-H * W // self._TAIL_BATCHES)))
+                          gap_pow=self.config["tail_gap"], batch=max(1, -(-H * W // self._TAIL_BATCHES)),
+                          explore=self.config["tail_explore"])
         self._tail_mask = np.zeros((H, W), np.bool_)
         self._plan_at = self.oracle.n_evaluated  # pixels of DCM's own when the base was painted
         self._plan_n = self.oracle.n_evaluated

@@ -10,7 +10,11 @@ the tail draws single pixels in batches, with probability proportional to::
 
 - ``err`` is the mean absolute luminance residual (evaluated minus DCM's
   image, the *base*) of the tail pixels seen in the pixel's ``tile x tile``
-  block, or the base's luminance range there before any.
+  block, or the base's luminance range there before any. With ``explore``,
+  a tile not yet sampled counts at least ``explore`` times the mean
+  residual of all tail pixels so far: a flat tile (range 0) may still hide
+  a feature smaller than its corner spacing, which DCM's corner test cannot
+  see (the Mitsuba test scenes at 15 %, docs/results/curve-diagnosis.md).
 - ``gap`` is the pixel's distance to the nearest evaluated pixel, which
   spreads a batch like a stratified pattern.
 
@@ -148,9 +152,12 @@ class Tail:
     err_pow, gap_pow : float
     batch : int
         Pixels per batch; the order does not depend on how the budget is stepped.
+    explore : float
+        Floor of an unsampled tile's ``err``, as a multiple of the mean
+        residual of all tail pixels so far (0: the base's range alone).
     """
 
-    def __init__(self, base, mask, *, tile, err_pow, gap_pow, batch):
+    def __init__(self, base, mask, *, tile, err_pow, gap_pow, batch, explore=0.0):
         self.base = base
         self.shape = mask.shape
         self.tiles = tile_index(self.shape, tile)
@@ -161,6 +168,7 @@ class Tail:
         self.err_pow = float(err_pow)
         self.gap_pow = float(gap_pow)
         self.batch = int(batch)
+        self.explore = float(explore)
         # a floor so that a tile whose residuals were all 0 is still drawn, at a low rate
         self.floor = 1e-3 * max(float((base[mask] @ LUMA).mean()) if mask.any() else 0.0, 1e-12)
         self.queue = np.empty(0, np.int64)
@@ -170,7 +178,11 @@ class Tail:
 
     def next_batch(self, mask, rng):
         """Draw the next batch of unevaluated pixels (flat indices) given the evaluated ``mask``."""
-        est = np.where(self.err_n > 0, self.err_sum / np.maximum(self.err_n, 1.0), self.prior)
+        prior = self.prior
+        n = self.err_n.sum()
+        if self.explore and n > 0:
+            prior = np.maximum(prior, self.explore * self.err_sum.sum() / n)
+        est = np.where(self.err_n > 0, self.err_sum / np.maximum(self.err_n, 1.0), prior)
         w = (est + self.floor) ** self.err_pow
         weight = w[self.tiles]
         if self.gap_pow:

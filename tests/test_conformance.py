@@ -23,7 +23,8 @@ _SLOW = ("fsr", "biharmonic")
 # settings that change DCM's schedule or painting and are off by default go through the suite as well
 ALL_SPECS = registry.list_specs() + ["dcm[centres=true]", "dcm[fill=bilinear]", "dcm[descend=1]", "dcm[descend=4]",
                                         "dcm[tail=6]", "dcm[tail=8,tail_share=0.5]",
-                                        "dcm[tail=6,tail_share=auto,tail_fill=pullpush]"]
+                                        "dcm[tail=6,tail_share=auto,tail_fill=pullpush]",
+                                        "dcm[tail=6,tail_explore=1]"]
 
 
 def _needs_renderer(spec):

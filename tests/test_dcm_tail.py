@@ -133,9 +133,50 @@ def test_tail_share_is_checked(bad):
 
 
 @pytest.mark.parametrize("bad", [-1, 101, "x"])
-def test_tail_share_is_checked(bad):
+def test_tail_is_checked(bad):
     with pytest.raises(SamplerError, match="tail"):
         DCMSampler(tail=bad)
+
+
+@pytest.mark.parametrize("bad", [-0.5, "x"])
+def test_tail_explore_is_checked(bad):
+    with pytest.raises(SamplerError, match="tail_explore"):
+        DCMSampler(tail_explore=bad)
+
+
+def test_explore_draws_in_flat_tiles_once_the_tail_has_seen_residuals():
+    # a black base with one textured tile: without explore the black tiles weigh only the floor, so the
+    # batch stays in the textured tile; with it they weigh the mean residual seen so far
+    from dcm.tail import Tail
+    H, W = 16, 32
+    base = np.zeros((H, W, 3), np.float32)
+    base[:8, :8] = 0.5
+    mask = np.zeros((H, W), bool)
+    mask[::8, ::8] = True
+    tiles = tile_index((H, W), 8)
+    flat = np.flatnonzero(~mask & (tiles == tiles[0, 0]))[:20]
+    shares = {}
+    for explore in (0.0, 1.0):
+        t = Tail(base, mask, tile=8, err_pow=1.5, gap_pow=2.0, batch=30, explore=explore)
+        t.record(flat, np.full((flat.size, 3), 0.9, np.float32))
+        m = mask.copy()
+        m.ravel()[flat] = True
+        drawn = t.next_batch(m, np.random.default_rng(0))
+        shares[explore] = np.mean(tiles.ravel()[drawn] != tiles[0, 0])
+    assert shares[0.0] == 0.0
+    assert shares[1.0] > 0.5
+
+
+def test_explore_zero_is_the_plain_tail():
+    img, _ = _ramp_with_texture()
+    n = img.size // 3
+    a = DCMSampler(tail=6).bind(PixelOracle(Reference(img)), seed=1)
+    b = DCMSampler(tail=6, tail_explore=0).bind(PixelOracle(Reference(img)), seed=1)
+    c = DCMSampler(tail=6, tail_explore=1).bind(PixelOracle(Reference(img)), seed=1)
+    for s in (a, b, c):
+        s.run_to(int(0.3 * n))
+    np.testing.assert_array_equal(a.oracle.mask, b.oracle.mask)
+    assert (a.oracle.mask != c.oracle.mask).any()
 
 
 def test_pull_push_is_exact_at_known_pixels_and_on_a_constant():
