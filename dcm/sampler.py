@@ -162,6 +162,11 @@ class DCMSampler(Sampler):
         An unsampled tile's residual counts at least this many times the
         mean residual of the tail's pixels so far (0: its luminance range in
         DCM's image alone, so a flat tile is drawn only at a floor rate).
+    tail_track : bool
+        A tile's residual is the error of the current image (DCM's corrected
+        by the tail so far) at its last batch's pixels, not the residual
+        against DCM's image of all of them: once the tail has corrected a
+        tile, its draw weight falls.
     tail_share : float or 'auto'
         Share of the pixels after the switch that go to the tail; the rest
         continue DCM's schedule. ``'auto'`` sets each cycle's share from how
@@ -236,6 +241,7 @@ class DCMSampler(Sampler):
         "tail_err": Param(1.5, number(min=0)),
         "tail_gap": Param(2.0, number(min=0)),
         "tail_explore": Param(0.0, number(min=0)),
+        "tail_track": Param(False, flag()),
         "tail_share": Param("auto", share_or_auto(min=0.05)),
         "tail_fill": Param("pullpush", choice("linear", "pullpush")),
         "tail_gain": Param(True, flag()),
@@ -389,6 +395,7 @@ class DCMSampler(Sampler):
                           gap_pow=self.config["tail_gap"], batch=max(1, -(-H * W // self._TAIL_BATCHES)),
                           explore=self.config["tail_explore"])
         self._tail_mask = np.zeros((H, W), np.bool_)
+        self._tail_pred = None  # the image's radiance at the batch's pixels when it was drawn (tail_track)
         self._plan_at = self.oracle.n_evaluated  # pixels of DCM's own when the base was painted
         self._plan_n = self.oracle.n_evaluated
         self._owed = 0  # DCM's pixels due before the next tail batch (tail_share)
@@ -437,13 +444,18 @@ class DCMSampler(Sampler):
                 continue
             if t.pos >= t.queue.size:
                 if t.queue.size and not t.recorded:
-                    t.record(t.queue, self._vals.reshape(-1, 3)[t.queue])
+                    t.record(t.queue, self._vals.reshape(-1, 3)[t.queue], pred=self._tail_pred)
                     self._owed = int(round(t.batch * (1.0 - self._share) / self._share))
                     continue
                 self._update_share()
                 self._tail_base()  # DCM's image now, which the next batch's residuals are measured against
                 if t.next_batch(self._mask, self.rng).size == 0:
                     return
+                self._tail_pred = None
+                if self.config["tail_track"]:
+                    img = residual_image(t.base, self._vals, self._mask, fill=self.config["tail_fill"],
+                                         gain=self.config["tail_gain"])
+                    self._tail_pred = img.reshape(-1, 3)[t.queue]
             take = t.queue[t.pos : t.pos + self.oracle.remaining]
             self._evaluate_flat(take)
             self._tail_mask.ravel()[take] = True

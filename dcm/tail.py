@@ -193,13 +193,24 @@ class Tail:
         self.recorded = False
         return self.queue
 
-    def record(self, flat, values):
-        """Add the residuals of the evaluated pixels ``flat`` with radiance ``values`` (n, 3)."""
+    def record(self, flat, values, pred=None):
+        """Add the residuals of the evaluated pixels ``flat`` with radiance ``values`` (n, 3).
+
+        With ``pred`` (n, 3), the radiance the image predicted there when the
+        batch was drawn, the tiles the batch reached forget their earlier
+        residuals and keep this batch's prediction errors (``tail_track``).
+        """
         r, c = np.divmod(flat, self.shape[1])
         d = np.abs((values - self.base[r, c]) @ LUMA).astype(np.float64)
         t = self.tiles[r, c]
-        np.add.at(self.err_sum, t, d)
-        np.add.at(self.err_n, t, 1.0)
+        if pred is None:
+            np.add.at(self.err_sum, t, d)
+            np.add.at(self.err_n, t, 1.0)
+        else:
+            self.err_sum[t] = 0.0
+            self.err_n[t] = 0.0
+            np.add.at(self.err_sum, t, np.abs((values - pred) @ LUMA).astype(np.float64))
+            np.add.at(self.err_n, t, 1.0)
         self.recorded = True
         self.last_err = float(d.mean()) if d.size else None
 

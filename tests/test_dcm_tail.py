@@ -224,3 +224,24 @@ def test_auto_share_stays_in_its_bounds_and_moves():
     assert len(set(shares)) > 2  # it follows the residuals, not a constant
     with pytest.raises(SamplerError, match="tail_share"):
         DCMSampler(tail_share="always")
+
+
+def test_track_forgets_a_tile_once_the_image_is_right_there():
+    # the base is wrong by 1 in tile 0; a batch whose prediction was already right there takes its weight away
+    from dcm.tail import Tail
+    H, W = 16, 16
+    base = np.zeros((H, W, 3), np.float32)
+    mask = np.zeros((H, W), bool)
+    mask[::8, ::8] = True
+    tiles = tile_index((H, W), 8)
+    flat = np.flatnonzero(~mask & (tiles == tiles[0, 0]))[:10]
+    vals = np.ones((flat.size, 3), np.float32)
+    plain = Tail(base, mask, tile=8, err_pow=1.5, gap_pow=0.0, batch=5)
+    track = Tail(base, mask, tile=8, err_pow=1.5, gap_pow=0.0, batch=5)
+    for t in (plain, track):
+        t.record(flat[:5], vals[:5])
+    plain.record(flat[5:], vals[5:])
+    track.record(flat[5:], vals[5:], pred=vals[5:])
+    assert plain.err_sum[tiles[0, 0]] / plain.err_n[tiles[0, 0]] == pytest.approx(1.0, rel=1e-6)
+    assert track.err_sum[tiles[0, 0]] == 0.0 and track.err_n[tiles[0, 0]] == 5
+    assert plain.last_err == track.last_err  # the share rule still sees the residual against the base
