@@ -81,11 +81,16 @@ def test_not_a_sampler():
     assert not any("clairvoyant" in name for name in sampler_names())
 
 
-def test_main_on_an_exr(tmp_path, capsys, scene_like):
-    ref = scene_like((36, 54))
+@pytest.fixture
+def tiny_exr(tmp_path, scene_like):
+    """A small reference EXR and a path for the study's JSON rows."""
     path = tmp_path / "tiny.exr"
-    write_reference(path, ref)
-    out = tmp_path / "rows.json"
+    write_reference(path, scene_like((36, 54)))
+    return path, tmp_path / "rows.json"
+
+
+def test_main_on_an_exr(tiny_exr, capsys):
+    path, out = tiny_exr
     assert main(["--scene", str(path), "--checkpoints", "6,12", "--rounds", "5", "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert "tiny" in text and "dcm / clairvoyant" in text
@@ -103,11 +108,8 @@ def test_main_rejects_bad_arguments(capsys):
     assert "valid scenes" in capsys.readouterr().err
 
 
-def test_main_scores_named_samplers_and_a_coarser_grid(tmp_path, capsys, scene_like):
-    ref = scene_like((36, 54))
-    path = tmp_path / "tiny.exr"
-    write_reference(path, ref)
-    out = tmp_path / "rows.json"
+def test_main_scores_named_samplers_and_a_coarser_grid(tiny_exr, capsys):
+    path, out = tiny_exr
     assert main(["--scene", str(path), "--checkpoints", "12", "--rounds", "3", "--grid", "16",
                  "--sampler", "painter", "--sampler", "random", "--json", str(out)]) == 0
     text = capsys.readouterr().out
@@ -148,11 +150,8 @@ def test_bad_spread(scene_like):
         main(["--spread", "0,2"])
 
 
-def test_main_prints_one_table_per_spread(tmp_path, capsys, scene_like):
-    ref = scene_like((36, 54))
-    path = tmp_path / "tiny.exr"
-    write_reference(path, ref)
-    out = tmp_path / "rows.json"
+def test_main_prints_one_table_per_spread(tiny_exr, capsys):
+    path, out = tiny_exr
     assert main(["--scene", str(path), "--checkpoints", "12", "--rounds", "3", "--spread", "0,0.5",
                  "--sampler", "random", "--json", str(out)]) == 0
     text = capsys.readouterr().out
