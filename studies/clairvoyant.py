@@ -20,7 +20,7 @@ from an evaluated one instead (farthest-point coverage, the placement of a
 lattice or of stratified sampling). Its greedy half follows L1, its spread
 half the gaps FLIP sees, so a sweep of ``spread`` from 0 to 1 traces what a
 placement that knows the answer can buy in one metric for the other
-(issue 24, "How far the curve's target is").
+(docs/results/curve-diagnosis.md, "How far the target is, with the answer known").
 """
 
 from __future__ import annotations
