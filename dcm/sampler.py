@@ -162,6 +162,10 @@ class DCMSampler(Sampler):
         An unsampled tile's residual counts at least this many times the
         mean residual of the tail's pixels so far (0: its luminance range in
         DCM's image alone, so a flat tile is drawn only at a floor rate).
+    tail_spread : float
+        Share in ``[0, 0.95]`` of each tail batch given first to the pixels
+        furthest from an evaluated one (farthest-point coverage), the rest
+        drawn by residual and gap.
     tail_track : bool
         A tile's residual is the error of the current image (DCM's corrected
         by the tail so far) at its last batch's pixels, not the residual
@@ -242,6 +246,7 @@ class DCMSampler(Sampler):
         "tail_gap": Param(2.0, number(min=0)),
         "tail_explore": Param(0.0, number(min=0)),
         "tail_track": Param(False, flag()),
+        "tail_spread": Param(0.0, number(min=0, max=0.95)),
         "tail_share": Param("auto", share_or_auto(min=0.05)),
         "tail_fill": Param("pullpush", choice("linear", "pullpush")),
         "tail_gain": Param(True, flag()),
@@ -393,7 +398,7 @@ class DCMSampler(Sampler):
         self._mark("start_tail")  # ``stage`` goes on naming the stage of DCM's own schedule
         self._tail = Tail(self._reconstruct(), self._mask.copy(), tile=self.block, err_pow=self.config["tail_err"],
                           gap_pow=self.config["tail_gap"], batch=max(1, -(-H * W // self._TAIL_BATCHES)),
-                          explore=self.config["tail_explore"])
+                          explore=self.config["tail_explore"], spread=self.config["tail_spread"])
         self._tail_mask = np.zeros((H, W), np.bool_)
         self._tail_pred = None  # the image's radiance at the batch's pixels when it was drawn (tail_track)
         self._plan_at = self.oracle.n_evaluated  # pixels of DCM's own when the base was painted

@@ -16,7 +16,9 @@ the tail draws single pixels in batches, with probability proportional to::
   a feature smaller than its corner spacing, which DCM's corner test cannot
   see (the Mitsuba test scenes at 15 %, docs/results/curve-diagnosis.md).
 - ``gap`` is the pixel's distance to the nearest evaluated pixel, which
-  spreads a batch like a stratified pattern.
+  spreads a batch like a stratified pattern. With ``spread``, that share of
+  a batch goes to the pixels furthest from an evaluated one first, as the
+  clairvoyant probe's coverage share does (studies.clairvoyant).
 
 The image is the base corrected by the interpolated residuals. They are zero
 at the pixels DCM evaluated, whose values the base holds. The residual is
@@ -40,7 +42,7 @@ _PULL_LEVELS = 2
 # largest relative residual spread by the gain fill
 _GAIN_MAX = 4.0
 
-__all__ = ["tile_range", "draw_batch", "residual_image", "pull_push", "Tail"]
+__all__ = ["tile_range", "draw_batch", "farthest_points", "residual_image", "pull_push", "Tail"]
 
 
 def tile_range(luma, tiles, n_tiles):
@@ -65,6 +67,23 @@ def draw_batch(weight, k, rng):
     keys = -np.log(rng.random(live.size)) / w[live]
     pick = np.argpartition(keys, k - 1)[:k]
     return live[pick[np.argsort(keys[pick], kind="stable")]]
+
+
+def farthest_points(mask, k, *, passes=4):
+    """Flat indices of ``k`` unevaluated pixels, each pass taking those furthest from an evaluated one."""
+    m = mask.copy()
+    out = []
+    for j in range(passes):
+        kj = k * (j + 1) // passes - k * j // passes
+        if kj == 0:
+            continue
+        dist = distance_transform_edt(~m).ravel()
+        dist[m.ravel()] = -1.0
+        pick = np.argpartition(dist, -kj)[-kj:]
+        pick = pick[dist[pick] > 0]
+        m.ravel()[pick] = True
+        out.append(np.sort(pick))
+    return np.concatenate(out) if out else np.empty(0, np.int64)
 
 
 def residual_image(base, values, mask, *, fill="linear", gain=False):
@@ -155,9 +174,12 @@ class Tail:
     explore : float
         Floor of an unsampled tile's ``err``, as a multiple of the mean
         residual of all tail pixels so far (0: the base's range alone).
+    spread : float
+        Share of each batch taken by farthest-point coverage before the
+        weighted draw.
     """
 
-    def __init__(self, base, mask, *, tile, err_pow, gap_pow, batch, explore=0.0):
+    def __init__(self, base, mask, *, tile, err_pow, gap_pow, batch, explore=0.0, spread=0.0):
         self.base = base
         self.shape = mask.shape
         self.tiles = tile_index(self.shape, tile)
@@ -169,6 +191,7 @@ class Tail:
         self.gap_pow = float(gap_pow)
         self.batch = int(batch)
         self.explore = float(explore)
+        self.spread = float(spread)
         # a floor so that a tile whose residuals were all 0 is still drawn, at a low rate
         self.floor = 1e-3 * max(float((base[mask] @ LUMA).mean()) if mask.any() else 0.0, 1e-12)
         self.queue = np.empty(0, np.int64)
@@ -183,12 +206,15 @@ class Tail:
         if self.explore and n > 0:
             prior = np.maximum(prior, self.explore * self.err_sum.sum() / n)
         est = np.where(self.err_n > 0, self.err_sum / np.maximum(self.err_n, 1.0), prior)
+        far = farthest_points(mask, int(round(self.spread * self.batch)))
+        taken = mask.copy()
+        taken.ravel()[far] = True
         w = (est + self.floor) ** self.err_pow
         weight = w[self.tiles]
         if self.gap_pow:
-            weight = weight * distance_transform_edt(~mask) ** self.gap_pow
-        weight[mask] = 0.0
-        self.queue = draw_batch(weight, self.batch, rng)
+            weight = weight * distance_transform_edt(~taken) ** self.gap_pow
+        weight[taken] = 0.0
+        self.queue = np.concatenate([far, draw_batch(weight, self.batch - far.size, rng)])
         self.pos = 0
         self.recorded = False
         return self.queue

@@ -24,7 +24,8 @@ _SLOW = ("fsr", "biharmonic")
 ALL_SPECS = registry.list_specs() + ["dcm[centres=true]", "dcm[fill=bilinear]", "dcm[descend=1]", "dcm[descend=4]",
                                         "dcm[tail=6]", "dcm[tail=8,tail_share=0.5]",
                                         "dcm[tail=6,tail_share=auto,tail_fill=pullpush]",
-                                        "dcm[tail=6,tail_explore=1]", "dcm[tail=6,tail_track=true]"]
+                                        "dcm[tail=6,tail_explore=1]", "dcm[tail=6,tail_track=true]",
+                                        "dcm[tail=6,tail_spread=0.25]"]
 
 
 def _needs_renderer(spec):

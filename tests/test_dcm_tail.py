@@ -5,7 +5,7 @@ import pytest
 
 from dcm import DCMSampler
 from dcm.blocks import tile_index
-from dcm.tail import draw_batch, pull_push, residual_image, tile_range
+from dcm.tail import draw_batch, farthest_points, pull_push, residual_image, tile_range
 from oracle import PixelOracle, Reference, SamplerError
 
 
@@ -145,7 +145,7 @@ def test_tail_explore_is_checked(bad):
 
 
 def test_explore_draws_in_flat_tiles_once_the_tail_has_seen_residuals():
-    # a black base with one textured tile: without explore the black tiles weigh only the floor, so the
+    # residuals seen in one tile only: without explore the flat tiles weigh only the floor, so the
     # batch stays in the textured tile; with it they weigh the mean residual seen so far
     from dcm.tail import Tail
     H, W = 16, 32
@@ -245,3 +245,30 @@ def test_track_forgets_a_tile_once_the_image_is_right_there():
     assert plain.err_sum[tiles[0, 0]] / plain.err_n[tiles[0, 0]] == pytest.approx(1.0, rel=1e-6)
     assert track.err_sum[tiles[0, 0]] == 0.0 and track.err_n[tiles[0, 0]] == 5
     assert plain.last_err == track.last_err  # the share rule still sees the residual against the base
+
+
+def test_farthest_points_fill_the_widest_holes_first():
+    # on a corner grid of spacing 8, the widest holes are the cells' centres: one per cell, none evaluated
+    mask = np.zeros((17, 25), bool)
+    mask[::8, ::8] = True
+    far = farthest_points(mask, 6, passes=1)
+    r, c = np.divmod(far, 25)
+    assert sorted(zip(r // 8, c // 8)) == [(i, j) for i in range(2) for j in range(3)]
+    assert np.all(r % 8 == 4) and np.all(c % 8 == 4)
+    assert not mask.ravel()[far].any()
+    assert farthest_points(mask, 0).size == 0
+
+
+def test_tail_spread_takes_its_share_by_coverage():
+    from dcm.tail import Tail
+    H, W = 32, 32
+    base = np.zeros((H, W, 3), np.float32)
+    base[:4, :8] = 0.5  # the only tile with a range: the weighted draw goes there
+    mask = np.zeros((H, W), bool)
+    mask[::8, ::8] = True
+    tiles = tile_index((H, W), 8)
+    t = Tail(base, mask, tile=8, err_pow=1.5, gap_pow=2.0, batch=32, spread=0.5)
+    q = t.next_batch(mask, np.random.default_rng(0))
+    assert q.size == 32 and np.unique(q).size == 32
+    outside = tiles.ravel()[q] != tiles[0, 0]
+    assert outside[:16].sum() >= 14 and outside[16:].sum() == 0
