@@ -30,7 +30,6 @@ import json
 import sys
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from oracle.errors import ConfigError
 from oracle.io.files import atomic_write_text
@@ -41,12 +40,12 @@ from bench.run.config import parse_checkpoints
 from bench.run.registry import make_sampler
 from bench.run.single import run_one
 from bench.run.sources import load_reference, output_image, reference_floor, scale_of, scene_source
+from dcm.tail import farthest_points
 from studies.geomean import floored_ratio
 
 __all__ = ["clairvoyant_series", "main"]
 
 _METRICS = ("rel_l1", "rel_l2", "flip")
-_SPREAD_PASSES = 4  # distance maps per batch for the spread share, so one batch does not fill one hole
 
 
 def _corner_grid(shape, step):
@@ -56,16 +55,6 @@ def _corner_grid(shape, step):
     cols = np.unique(np.r_[np.arange(0, W, step), W - 1])
     mask[np.ix_(rows, cols)] = True
     return mask
-
-
-def _take_furthest(mask, k):
-    """Mark the ``k`` unevaluated pixels furthest from an evaluated one, in a few passes."""
-    for j in range(_SPREAD_PASSES):
-        kj = k * (j + 1) // _SPREAD_PASSES - k * j // _SPREAD_PASSES
-        if kj == 0:
-            continue
-        dist = distance_transform_edt(~mask)
-        mask.ravel()[np.argpartition(dist.ravel(), -kj)[-kj:]] = True
 
 
 def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1, spread=0.0):
@@ -148,7 +137,7 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1, sprea
             if k > k_far:
                 mask.ravel()[np.argpartition(err.ravel(), -(k - k_far))[-(k - k_far):]] = True
             if k_far:
-                _take_furthest(mask, k_far)
+                mask.ravel()[farthest_points(mask, k_far)] = True
             n += k
         out.append(score(mask, p))
     return out

@@ -133,10 +133,11 @@ def test_spread_covers_the_gaps_and_greedy_finds_the_edge(slanted_step):
 def test_spread_one_is_a_lattice_on_a_flat_image():
     # with nothing to be greedy about, full spread fills the widest holes: every 8x8 cell gets its centre
     img = np.full((33, 41, 3), 0.5, np.float32)
-    from studies.clairvoyant import _corner_grid, _take_furthest
+    from dcm.tail import farthest_points
+    from studies.clairvoyant import _corner_grid
     mask = _corner_grid((33, 41), 8)
     n_cells = 4 * 5
-    _take_furthest(mask, n_cells)
+    mask.ravel()[farthest_points(mask, n_cells)] = True
     added = np.argwhere(mask & ~_corner_grid((33, 41), 8))
     cells = {(r // 8, c // 8) for r, c in added}
     assert len(added) == n_cells and len(cells) == n_cells
