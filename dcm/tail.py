@@ -71,6 +71,8 @@ def draw_batch(weight, k, rng):
 
 def farthest_points(mask, k, *, passes=4):
     """Flat indices of ``k`` unevaluated pixels, each pass taking those furthest from an evaluated one."""
+    if k <= 0:
+        return np.empty(0, np.int64)
     m = mask.copy()
     out = []
     for j in range(passes):
@@ -83,7 +85,7 @@ def farthest_points(mask, k, *, passes=4):
         pick = pick[dist[pick] > 0]
         m.ravel()[pick] = True
         out.append(np.sort(pick))
-    return np.concatenate(out) if out else np.empty(0, np.int64)
+    return np.concatenate(out)
 
 
 def residual_image(base, values, mask, *, fill="linear", gain=False):
@@ -207,8 +209,10 @@ class Tail:
             prior = np.maximum(prior, self.explore * self.err_sum.sum() / n)
         est = np.where(self.err_n > 0, self.err_sum / np.maximum(self.err_n, 1.0), prior)
         far = farthest_points(mask, int(round(self.spread * self.batch)))
-        taken = mask.copy()
-        taken.ravel()[far] = True
+        taken = mask
+        if far.size:
+            taken = mask.copy()
+            taken.ravel()[far] = True
         w = (est + self.floor) ** self.err_pow
         weight = w[self.tiles]
         if self.gap_pow:
