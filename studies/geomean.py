@@ -71,6 +71,8 @@ def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None,
     """Rows ``(scene, metric, target value, best other, its value, ratio, floored)`` and ``{metric: geomean}``.
 
     ``floored``: the floor, where it raised either value (``use_floor``), else 0.
+    The geomean leaves out the rows of ratio 0 (the target exact, the best
+    other not), which only happen without a floor.
     """
     m = means(run_dirs, checkpoint)
     fl = floors(run_dirs) if use_floor else {}
@@ -88,7 +90,8 @@ def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None,
             f = fl.get((s, metric), 0.0)
             ratio = floored_ratio(t, best, f)
             rows.append((s, metric, t, who, best, ratio, f if min(t, best) < f else 0.0))
-            logs[metric].append(math.log(ratio))
+            if ratio > 0:  # 0: the target is exact where the best other is not; no log, counted by the callers
+                logs[metric].append(math.log(ratio))
     geo = {k: math.exp(sum(v) / len(v)) for k, v in logs.items()}
     return rows, geo
 
@@ -105,7 +108,9 @@ def curve(run_dirs, checkpoints, *, target="dcm", others=OTHERS, scenes=None):
                 rows, geo = table(run_dirs, target=target, others=others, checkpoint=c, scenes=scenes,
                                   use_floor=use_floor)
                 mine = [r for r in rows if r[1] == metric]
-                geos.append(f"{geo[metric]:.2f}" if metric in geo else "")
+                exact = sum(1 for r in mine if r[5] == 0)
+                cell = f"{geo[metric]:.2f}" if metric in geo else ""
+                geos.append(f"{cell} (+{exact} exact)" if exact else cell)
                 w = max(mine, key=lambda r: r[5]) if mine else None
                 worst.append(f"{w[5]:.2f} ({w[0]})" if w else "")
             lines.append(f"| {metric}, geomean | " + " | ".join(geos) + " |")
@@ -138,7 +143,9 @@ def main(argv=None):
     for metric, g in geo.items():
         wins = sum(1 for r in rows if r[1] == metric and r[5] < 1)
         n = sum(1 for r in rows if r[1] == metric)
-        print(f"geomean ratio {metric}: {g:.3f}  (lowest on {wins} of {n} scenes)")
+        exact = sum(1 for r in rows if r[1] == metric and r[5] == 0)
+        also = f"; exact on {exact} more, left out of the geomean" if exact else ""
+        print(f"geomean ratio {metric}: {g:.3f}  (lowest on {wins} of {n} scenes{also})")
 
 
 if __name__ == "__main__":

@@ -45,3 +45,14 @@ def test_curve_prints_the_geomean_and_the_worst_scene_per_checkpoint(tmp_path):
     # As measured: sqrt(0.5 * 2.5), worst b (2.5); with the floor: sqrt(0.5 * 1), worst a (0.5).
     assert f"| rel_l1, geomean | {math.sqrt(0.5 * 2.5):.2f} |" in plain and "| rel_l1, worst | 2.50 (b) |" in plain
     assert f"| rel_l1, geomean | {math.sqrt(0.5):.2f} |" in floored and "| rel_l1, worst | 1.00 (b) |" in floored
+
+
+def test_an_exact_target_is_left_out_of_the_plain_geomean_and_counted(tmp_path):
+    # dcm is exact on "c" where painter is not: a ratio of 0, which has no log.
+    values = dict(VALUES, c={"dcm": (0.0, 0.0), "painter": (0.01, 0.01)})
+    run = write_run(tmp_path / "run", values, FLOORS)
+    rows, geo = geomean.table([run], others=("painter",), use_floor=False)
+    assert {r[0]: r[5] for r in rows}["c"] == 0.0
+    assert geo["rel_l1"] == pytest.approx(math.sqrt(0.5 * 2.5))
+    plain = geomean.curve([run], [6.0], others=("painter",))
+    assert f"| rel_l1, geomean | {math.sqrt(0.5 * 2.5):.2f} (+1 exact) |" in plain
