@@ -166,6 +166,11 @@ class DCMSampler(Sampler):
         Share in ``[0, 0.95]`` of each tail batch given first to the pixels
         furthest from an evaluated one (farthest-point coverage), the rest
         drawn by residual and gap.
+    tail_tone : bool
+        The draw's residuals and ranges are of ``log(1 + luminance / mean)``
+        (the mean of DCM's image at the switch): relative in bright regions
+        and absolute in dark ones, as HDR-FLIP's exposures weigh an error,
+        where luminance residuals follow rel L1 alone.
     tail_track : bool
         A tile's residual is the error of the current image (DCM's corrected
         by the tail so far) at its last batch's pixels, not the residual
@@ -176,6 +181,14 @@ class DCMSampler(Sampler):
         continue DCM's schedule. ``'auto'`` sets each cycle's share from how
         wrong DCM's image was at each side's pixels of the last cycle
         (0.2 to 0.9).
+    tail_judge : {'residual', 'change'}
+        What ``tail_share='auto'`` weighs each side by: how wrong DCM's
+        image was at its pixels (``'residual'``), or how much the image
+        changed per pixel it spent (``'change'``). A pixel of DCM's schedule
+        has a small residual of its own, being between evaluated boundary
+        pixels, but it can refit a whole block's element; for a predictor
+        that is right on average, the expected change an evaluation makes is
+        the error it removes.
     tail_fill : {'pullpush', 'linear'}
         Interpolation of the residuals: pull-push over a 4x4 box (linear
         time), or Delaunay.
@@ -247,7 +260,9 @@ class DCMSampler(Sampler):
         "tail_explore": Param(0.0, number(min=0)),
         "tail_track": Param(False, flag()),
         "tail_spread": Param(0.0, number(min=0, max=0.95)),
+        "tail_tone": Param(False, flag()),
         "tail_share": Param("auto", share_or_auto(min=0.05)),
+        "tail_judge": Param("residual", choice("residual", "change")),
         "tail_fill": Param("pullpush", choice("linear", "pullpush")),
         "tail_gain": Param(True, flag()),
     }
@@ -398,7 +413,8 @@ class DCMSampler(Sampler):
         self._mark("start_tail")  # ``stage`` goes on naming the stage of DCM's own schedule
         self._tail = Tail(self._reconstruct(), self._mask.copy(), tile=self.block, err_pow=self.config["tail_err"],
                           gap_pow=self.config["tail_gap"], batch=max(1, -(-H * W // self._TAIL_BATCHES)),
-                          explore=self.config["tail_explore"], spread=self.config["tail_spread"])
+                          explore=self.config["tail_explore"], spread=self.config["tail_spread"],
+                          tone=self.config["tail_tone"])
         self._tail_mask = np.zeros((H, W), np.bool_)
         self._tail_pred = None  # the image's radiance at the batch's pixels when it was drawn (tail_track)
         self._plan_at = self.oracle.n_evaluated  # pixels of DCM's own when the base was painted
@@ -407,6 +423,11 @@ class DCMSampler(Sampler):
         self._plan_left = True
         self._plan_new = []  # DCM's pixels of the current cycle (tail_share='auto')
         self._share = 0.5 if self.config["tail_share"] == "auto" else float(self.config["tail_share"])
+        self._judge_change = self.config["tail_share"] == "auto" and self.config["tail_judge"] == "change"
+        self._judged = None  # (image, n_evaluated) at the last cut of a cycle (tail_judge='change')
+        self._gain_tail = None  # the tail's last batch's image change per pixel
+        if self._judge_change:
+            self._judged = (self._tail.base @ LUMA, self.oracle.n_evaluated)
 
     def _update_share(self):
         """``tail_share='auto'``: the tail's share of the next cycle from how wrong the base was at each side's pixels.
@@ -425,6 +446,27 @@ class DCMSampler(Sampler):
         d = float(np.abs((self._vals[r, c] - t.base[r, c]) @ LUMA).mean())
         tot = t.last_err + d
         self._share = 0.5 if tot <= 0 else min(max(t.last_err / tot, 0.2), 0.9)
+
+    def _image_change(self):
+        """Mean absolute luminance change of the image since the last cut, per pixel spent; the image is cut anew."""
+        img, n = self._reconstruct() @ LUMA, self.oracle.n_evaluated
+        prev, self._judged = self._judged, (img, n)
+        if prev is None or n <= prev[1]:
+            return None
+        return float(np.abs(img - prev[0]).sum()) / (n - prev[1])
+
+    def _judge_after_tail(self):
+        """``tail_judge='change'``: the change the tail's batch made (the cut before it is the last cycle's end)."""
+        self._gain_tail = self._image_change()
+
+    def _judge_after_plan(self):
+        """``tail_judge='change'``: the change DCM's pixels of the cycle made, and the share from both sides."""
+        self._plan_new = []
+        g_plan = self._image_change()
+        if self._gain_tail is None or g_plan is None:
+            return
+        tot = self._gain_tail + g_plan
+        self._share = 0.5 if tot <= 0 else min(max(self._gain_tail / tot, 0.2), 0.9)
 
     def _tail_base(self):
         """DCM's image of its own pixels now: the frozen base until DCM's schedule moves on (``tail_share``)."""
@@ -451,8 +493,13 @@ class DCMSampler(Sampler):
                 if t.queue.size and not t.recorded:
                     t.record(t.queue, self._vals.reshape(-1, 3)[t.queue], pred=self._tail_pred)
                     self._owed = int(round(t.batch * (1.0 - self._share) / self._share))
+                    if self._judge_change:
+                        self._judge_after_tail()
                     continue
-                self._update_share()
+                if self._judge_change:
+                    self._judge_after_plan()
+                else:
+                    self._update_share()
                 self._tail_base()  # DCM's image now, which the next batch's residuals are measured against
                 if t.next_batch(self._mask, self.rng).size == 0:
                     return

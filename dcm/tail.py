@@ -179,14 +179,20 @@ class Tail:
     spread : float
         Share of each batch taken by farthest-point coverage before the
         weighted draw.
+    tone : bool
+        Residuals and ranges of ``log(1 + luminance / mean)`` (the mean of
+        the base), not of luminance: relative where the image is bright,
+        absolute where it is dark, as an HDR viewer's exposures (and
+        HDR-FLIP's) weigh it.
     """
 
-    def __init__(self, base, mask, *, tile, err_pow, gap_pow, batch, explore=0.0, spread=0.0):
+    def __init__(self, base, mask, *, tile, err_pow, gap_pow, batch, explore=0.0, spread=0.0, tone=False):
         self.base = base
         self.shape = mask.shape
         self.tiles = tile_index(self.shape, tile)
         self.n_tiles = int(self.tiles.max()) + 1
-        self.prior = tile_range(base @ LUMA, self.tiles, self.n_tiles)
+        self.mean = max(float((base @ LUMA).mean()), 1e-12) if tone else None
+        self.prior = tile_range(self._tone(base @ LUMA), self.tiles, self.n_tiles)
         self.err_sum = np.zeros(self.n_tiles)
         self.err_n = np.zeros(self.n_tiles)
         self.err_pow = float(err_pow)
@@ -195,11 +201,17 @@ class Tail:
         self.explore = float(explore)
         self.spread = float(spread)
         # a floor so that a tile whose residuals were all 0 is still drawn, at a low rate
-        self.floor = 1e-3 * max(float((base[mask] @ LUMA).mean()) if mask.any() else 0.0, 1e-12)
+        self.floor = 1e-3 * max(float(self._tone(base[mask] @ LUMA).mean()) if mask.any() else 0.0, 1e-12)
         self.queue = np.empty(0, np.int64)
         self.pos = 0
         self.recorded = True
         self.last_err = None  # mean residual of the last batch (tail_share='auto')
+
+    def _tone(self, luma):
+        """Luminance as the tail weighs it: itself, or ``log(1 + luma / mean)`` with ``tone``."""
+        if self.mean is None:
+            return luma
+        return np.log1p(np.maximum(luma, 0.0) / self.mean)
 
     def next_batch(self, mask, rng):
         """Draw the next batch of unevaluated pixels (flat indices) given the evaluated ``mask``."""
@@ -233,16 +245,21 @@ class Tail:
         r, c = np.divmod(flat, self.shape[1])
         d = np.abs((values - self.base[r, c]) @ LUMA).astype(np.float64)
         t = self.tiles[r, c]
+        ref = self.base[r, c] if pred is None else pred
+        if self.mean is None:
+            e = np.abs((values - ref) @ LUMA)
+        else:
+            e = np.abs(self._tone(values @ LUMA) - self._tone(ref @ LUMA))
         if pred is None:
-            np.add.at(self.err_sum, t, d)
+            np.add.at(self.err_sum, t, e.astype(np.float64))
             np.add.at(self.err_n, t, 1.0)
         else:
             self.err_sum[t] = 0.0
             self.err_n[t] = 0.0
-            np.add.at(self.err_sum, t, np.abs((values - pred) @ LUMA).astype(np.float64))
+            np.add.at(self.err_sum, t, e.astype(np.float64))
             np.add.at(self.err_n, t, 1.0)
         self.recorded = True
-        self.last_err = float(d.mean()) if d.size else None
+        self.last_err = float(d.mean()) if d.size else None  # in luminance, as the share rule compares it
 
 
 @numba.njit(cache=True)

@@ -272,3 +272,60 @@ def test_tail_spread_takes_its_share_by_coverage():
     assert q.size == 32 and np.unique(q).size == 32
     outside = tiles.ravel()[q] != tiles[0, 0]
     assert outside[:16].sum() >= 14 and outside[16:].sum() == 0
+
+
+def test_tone_weighs_residuals_in_log_1_plus_luminance_over_the_mean():
+    # the same 50 % error in a dark half (0.5) and a bright one (50): in luminance the bright tile weighs
+    # 100 times more; in log(1 + L / mean) the bright one is compressed, so the ratio is the logs' ratio
+    from dcm.tail import Tail
+    H, W = 16, 32
+    base = np.zeros((H, W, 3), np.float32)
+    base[:, :16] = 0.5
+    base[:, 16:] = 50.0
+    mask = np.zeros((H, W), bool)
+    mask[::8, ::8] = True
+    tiles = tile_index((H, W), 8)
+    dark = np.flatnonzero(~mask & (tiles == tiles[0, 0]))[:4]
+    bright = np.flatnonzero(~mask & (tiles == tiles[0, 16]))[:4]
+    flat = np.concatenate([dark, bright])
+    vals = 1.5 * base.reshape(-1, 3)[flat]
+    mu = 25.25  # the base's mean luminance (LUMA sums to 1)
+    want = {False: 0.01, True: (np.log1p(0.75 / mu) - np.log1p(0.5 / mu)) / (np.log1p(75 / mu) - np.log1p(50 / mu))}
+    for tone in (False, True):
+        t = Tail(base, mask, tile=8, err_pow=1.5, gap_pow=0.0, batch=8, tone=tone)
+        t.record(flat, vals)
+        est = t.err_sum / np.maximum(t.err_n, 1)
+        assert est[tiles[0, 0]] / est[tiles[0, 16]] == pytest.approx(want[tone], rel=1e-4)
+        # the share rule still compares luminance residuals
+        assert t.last_err == pytest.approx(0.5 * (0.25 + 25.0), rel=1e-5)
+    assert want[True] > 3 * want[False]
+
+
+def test_tone_and_judge_off_are_the_plain_tail_and_on_move_it():
+    img, _ = _ramp_with_texture((96, 120))
+    img[:, :40] *= 0.01  # a dark third, where tone moves the draw
+    n = img.size // 3
+    masks = {}
+    for spec in ({}, {"tail_tone": False, "tail_judge": "residual"}, {"tail_tone": True}, {"tail_judge": "change"}):
+        s = DCMSampler(tail=6, **spec).bind(PixelOracle(Reference(img)), seed=1)
+        s.run_to(int(0.3 * n))
+        masks[tuple(spec.items())] = s.oracle.mask.copy()
+    plain = masks[()]
+    np.testing.assert_array_equal(masks[(("tail_tone", False), ("tail_judge", "residual"))], plain)
+    assert (masks[(("tail_tone", True),)] != plain).sum() > 0.01 * n
+    assert (masks[(("tail_judge", "change"),)] != plain).sum() > 0.01 * n
+    with pytest.raises(SamplerError, match="tail_judge"):
+        DCMSampler(tail_judge="both")
+
+
+def test_judge_change_keeps_the_share_in_its_bounds_and_moves_it():
+    img, _ = _ramp_with_texture((96, 120))
+    n = img.size // 3
+    s = DCMSampler(tail=6, tail_judge="change").bind(PixelOracle(Reference(img)), seed=0)
+    shares = []
+    while s.oracle.n_evaluated < int(0.4 * n):
+        s.step(n // 200)
+        if s._tail is not None:
+            shares.append(s._share)
+    assert all(0.2 <= x <= 0.9 for x in shares)
+    assert len(set(shares)) > 2
