@@ -171,6 +171,10 @@ class DCMSampler(Sampler):
         (the mean of DCM's image at the switch): relative in bright regions
         and absolute in dark ones, as HDR-FLIP's exposures weigh an error,
         where luminance residuals follow rel L1 alone.
+    tail_fine : bool
+        The draw follows the mean residual of each half-size tile, shrunk
+        toward its tile's mean (:class:`dcm.tail.Tail`), not of the tile
+        (with ``tail_track``, the tile's alone).
     tail_track : bool
         A tile's residual is the error of the current image (DCM's corrected
         by the tail so far) at its last batch's pixels, not the residual
@@ -261,6 +265,7 @@ class DCMSampler(Sampler):
         "tail_track": Param(False, flag()),
         "tail_spread": Param(0.0, number(min=0, max=0.95)),
         "tail_tone": Param(False, flag()),
+        "tail_fine": Param(False, flag()),
         "tail_share": Param("auto", share_or_auto(min=0.05)),
         "tail_judge": Param("residual", choice("residual", "change")),
         "tail_fill": Param("pullpush", choice("linear", "pullpush")),
@@ -414,7 +419,7 @@ class DCMSampler(Sampler):
         self._tail = Tail(self._reconstruct(), self._mask.copy(), tile=self.block, err_pow=self.config["tail_err"],
                           gap_pow=self.config["tail_gap"], batch=max(1, -(-H * W // self._TAIL_BATCHES)),
                           explore=self.config["tail_explore"], spread=self.config["tail_spread"],
-                          tone=self.config["tail_tone"])
+                          tone=self.config["tail_tone"], fine=self.config["tail_fine"])
         self._tail_mask = np.zeros((H, W), np.bool_)
         self._tail_pred = None  # the image's radiance at the batch's pixels when it was drawn (tail_track)
         self._plan_at = self.oracle.n_evaluated  # pixels of DCM's own when the base was painted

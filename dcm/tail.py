@@ -41,6 +41,8 @@ from .contour import LUMA
 _PULL_LEVELS = 2
 # largest relative residual spread by the gain fill
 _GAIN_MAX = 4.0
+# weight of a tile's mean residual in its half-size tiles' means, in residuals (``fine``)
+_FINE_PRIOR = 2.0
 
 __all__ = ["tile_range", "draw_batch", "farthest_points", "residual_image", "pull_push", "Tail"]
 
@@ -179,6 +181,10 @@ class Tail:
     spread : float
         Share of each batch taken by farthest-point coverage before the
         weighted draw.
+    fine : bool
+        Residual means also on the half-size tiles, each shrunk toward its
+        tile's mean as if that were ``_FINE_PRIOR`` more residuals, so the
+        draw follows the residual inside a tile once it has seen some.
     tone : bool
         Residuals and ranges of ``log(1 + luminance / mean)`` (the mean of
         the base), not of luminance: relative where the image is bright,
@@ -186,7 +192,8 @@ class Tail:
         HDR-FLIP's) weigh it.
     """
 
-    def __init__(self, base, mask, *, tile, err_pow, gap_pow, batch, explore=0.0, spread=0.0, tone=False):
+    def __init__(self, base, mask, *, tile, err_pow, gap_pow, batch, explore=0.0, spread=0.0, tone=False,
+                 fine=False):
         self.base = base
         self.shape = mask.shape
         self.tiles = tile_index(self.shape, tile)
@@ -195,6 +202,14 @@ class Tail:
         self.prior = tile_range(self._tone(base @ LUMA), self.tiles, self.n_tiles)
         self.err_sum = np.zeros(self.n_tiles)
         self.err_n = np.zeros(self.n_tiles)
+        self.fine = None
+        if fine and tile >= 2:
+            self.fine = tile_index(self.shape, tile // 2)
+            n_fine = int(self.fine.max()) + 1
+            self.parent = np.zeros(n_fine, np.int64)
+            self.parent[self.fine.ravel()] = self.tiles.ravel()
+            self.fine_sum = np.zeros(n_fine)
+            self.fine_n = np.zeros(n_fine)
         self.err_pow = float(err_pow)
         self.gap_pow = float(gap_pow)
         self.batch = int(batch)
@@ -225,8 +240,12 @@ class Tail:
         if far.size:
             taken = mask.copy()
             taken.ravel()[far] = True
-        w = (est + self.floor) ** self.err_pow
-        weight = w[self.tiles]
+        if self.fine is None:
+            weight = ((est + self.floor) ** self.err_pow)[self.tiles]
+        else:
+            k = _FINE_PRIOR
+            sub = (self.fine_sum + k * est[self.parent]) / (self.fine_n + k)
+            weight = ((sub + self.floor) ** self.err_pow)[self.fine]
         if self.gap_pow:
             weight = weight * distance_transform_edt(~taken) ** self.gap_pow
         weight[taken] = 0.0
@@ -253,6 +272,10 @@ class Tail:
         if pred is None:
             np.add.at(self.err_sum, t, e.astype(np.float64))
             np.add.at(self.err_n, t, 1.0)
+            if self.fine is not None:
+                f = self.fine[r, c]
+                np.add.at(self.fine_sum, f, e.astype(np.float64))
+                np.add.at(self.fine_n, f, 1.0)
         else:
             self.err_sum[t] = 0.0
             self.err_n[t] = 0.0

@@ -329,3 +329,31 @@ def test_judge_change_keeps_the_share_in_its_bounds_and_moves_it():
             shares.append(s._share)
     assert all(0.2 <= x <= 0.9 for x in shares)
     assert len(set(shares)) > 2
+
+
+def test_fine_follows_the_residual_inside_a_tile():
+    # one 8x8 tile whose residuals are all in its top-left 4x4 quarter: the plain tail spreads its draw over
+    # the whole tile, the fine one keeps it in that quarter, whose mean is (4 * 1 + 2 * 0.5) / (4 + 2)
+    from dcm.tail import Tail
+    H, W = 16, 16
+    base = np.zeros((H, W, 3), np.float32)
+    mask = np.zeros((H, W), bool)
+    mask[::8, ::8] = True
+    r, c = np.array([1, 1, 2, 2, 1, 2, 5, 6]), np.array([1, 2, 1, 2, 5, 6, 1, 6])
+    flat = r * W + c
+    vals = np.zeros((8, 3), np.float32)
+    vals[:4] = 1.0  # the four in the top-left quarter are off by 1, the other four are right
+    quarter = np.zeros((H, W), bool)
+    quarter[:4, :4] = True
+    share = {}
+    for fine in (False, True):
+        t = Tail(base, mask, tile=8, err_pow=4.0, gap_pow=0.0, batch=8, fine=fine)
+        t.record(flat, vals)
+        m = mask.copy()
+        m.ravel()[flat] = True
+        q = t.next_batch(m, np.random.default_rng(0))
+        share[fine] = quarter.ravel()[q].mean()
+        if fine:
+            assert t.fine_sum.sum() == pytest.approx(4.0) and t.fine_n.sum() == 8
+            assert (t.fine_sum[0] + 2 * 0.5) / (t.fine_n[0] + 2) == pytest.approx(5 / 6)
+    assert share[True] > share[False] + 0.2
