@@ -185,9 +185,12 @@ class DCMSampler(Sampler):
         continue DCM's schedule. ``'auto'`` sets each cycle's share from how
         wrong DCM's image was at each side's pixels of the last cycle
         (0.2 to 0.9).
-    tail_judge : {'residual', 'change'}
+    tail_judge : {'residual', 'current', 'change'}
         What ``tail_share='auto'`` weighs each side by: how wrong DCM's
-        image was at its pixels (``'residual'``), or how much the image
+        image was at its pixels (``'residual'``), how wrong the image (DCM's
+        corrected by the tail) was there when the cycle began
+        (``'current'``: a tail pixel where the tail has already corrected the
+        image counts as little as it adds), or how much the image
         changed per pixel it spent (``'change'``). A pixel of DCM's schedule
         has a small residual of its own, being between evaluated boundary
         pixels, but it can refit a whole block's element; for a predictor
@@ -267,7 +270,7 @@ class DCMSampler(Sampler):
         "tail_tone": Param(False, flag()),
         "tail_fine": Param(False, flag()),
         "tail_share": Param("auto", share_or_auto(min=0.05)),
-        "tail_judge": Param("residual", choice("residual", "change")),
+        "tail_judge": Param("residual", choice("residual", "current", "change")),
         "tail_fill": Param("pullpush", choice("linear", "pullpush")),
         "tail_gain": Param(True, flag()),
     }
@@ -431,6 +434,8 @@ class DCMSampler(Sampler):
         self._judge_change = self.config["tail_share"] == "auto" and self.config["tail_judge"] == "change"
         self._judged = None  # (image, n_evaluated) at the last cut of a cycle (tail_judge='change')
         self._gain_tail = None  # the tail's last batch's image change per pixel
+        self._judge_current = self.config["tail_share"] == "auto" and self.config["tail_judge"] == "current"
+        self._cycle_img = None  # the image when the cycle's batch was drawn (tail_judge='current')
         if self._judge_change:
             self._judged = (self._tail.base @ LUMA, self.oracle.n_evaluated)
 
@@ -448,9 +453,15 @@ class DCMSampler(Sampler):
             return
         flat = np.concatenate(new)
         r, c = np.divmod(flat, self.shape[1])
-        d = float(np.abs((self._vals[r, c] - t.base[r, c]) @ LUMA).mean())
-        tot = t.last_err + d
-        self._share = 0.5 if tot <= 0 else min(max(t.last_err / tot, 0.2), 0.9)
+        if self._cycle_img is None:
+            e_tail = t.last_err
+            d = float(np.abs((self._vals[r, c] - t.base[r, c]) @ LUMA).mean())
+        else:
+            img = self._cycle_img.reshape(-1, 3)
+            e_tail = float(np.abs((self._vals.reshape(-1, 3)[t.queue] - img[t.queue]) @ LUMA).mean())
+            d = float(np.abs((self._vals[r, c] - img[flat]) @ LUMA).mean())
+        tot = e_tail + d
+        self._share = 0.5 if tot <= 0 else min(max(e_tail / tot, 0.2), 0.9)
 
     def _image_change(self):
         """Mean absolute luminance change of the image since the last cut, per pixel spent; the image is cut anew."""
@@ -509,10 +520,13 @@ class DCMSampler(Sampler):
                 if t.next_batch(self._mask, self.rng).size == 0:
                     return
                 self._tail_pred = None
-                if self.config["tail_track"]:
+                if self.config["tail_track"] or self._judge_current:
                     img = residual_image(t.base, self._vals, self._mask, fill=self.config["tail_fill"],
                                          gain=self.config["tail_gain"])
-                    self._tail_pred = img.reshape(-1, 3)[t.queue]
+                    if self.config["tail_track"]:
+                        self._tail_pred = img.reshape(-1, 3)[t.queue]
+                    if self._judge_current:
+                        self._cycle_img = img
             take = t.queue[t.pos : t.pos + self.oracle.remaining]
             self._evaluate_flat(take)
             self._tail_mask.ravel()[take] = True

@@ -306,7 +306,8 @@ def test_tone_and_judge_off_are_the_plain_tail_and_on_move_it():
     img[:, :40] *= 0.01  # a dark third, where tone moves the draw
     n = img.size // 3
     masks = {}
-    for spec in ({}, {"tail_tone": False, "tail_judge": "residual"}, {"tail_tone": True}, {"tail_judge": "change"}):
+    for spec in ({}, {"tail_tone": False, "tail_judge": "residual"}, {"tail_tone": True}, {"tail_judge": "change"},
+                 {"tail_judge": "current"}):
         s = DCMSampler(tail=6, **spec).bind(PixelOracle(Reference(img)), seed=1)
         s.run_to(int(0.3 * n))
         masks[tuple(spec.items())] = s.oracle.mask.copy()
@@ -314,6 +315,7 @@ def test_tone_and_judge_off_are_the_plain_tail_and_on_move_it():
     np.testing.assert_array_equal(masks[(("tail_tone", False), ("tail_judge", "residual"))], plain)
     assert (masks[(("tail_tone", True),)] != plain).sum() > 0.01 * n
     assert (masks[(("tail_judge", "change"),)] != plain).sum() > 0.01 * n
+    assert (masks[(("tail_judge", "current"),)] != plain).sum() > 0.01 * n
     with pytest.raises(SamplerError, match="tail_judge"):
         DCMSampler(tail_judge="both")
 
