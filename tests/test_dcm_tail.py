@@ -211,10 +211,11 @@ def test_both_residual_fills_end_close():
     assert out["pullpush"] < 1.25 * out["linear"]
 
 
-def test_auto_share_stays_in_its_bounds_and_moves():
+@pytest.mark.parametrize("judge", ["residual", "current", "change"])
+def test_auto_share_stays_in_its_bounds_and_moves(judge):
     img, _ = _ramp_with_texture((96, 120))
     n = img.size // 3
-    s = DCMSampler(tail=6, tail_share="auto").bind(PixelOracle(Reference(img)), seed=0)
+    s = DCMSampler(tail=6, tail_share="auto", tail_judge=judge).bind(PixelOracle(Reference(img)), seed=0)
     shares = []
     while s.oracle.n_evaluated < int(0.4 * n):
         s.step(n // 200)
@@ -226,14 +227,17 @@ def test_auto_share_stays_in_its_bounds_and_moves():
         DCMSampler(tail_share="always")
 
 
+def _corner_grid(H, W):
+    """A black base, its 8-pixel corner grid evaluated, and the 8x8 tile of each pixel."""
+    mask = np.zeros((H, W), bool)
+    mask[::8, ::8] = True
+    return np.zeros((H, W, 3), np.float32), mask, tile_index((H, W), 8)
+
+
 def test_track_forgets_a_tile_once_the_image_is_right_there():
     # the base is wrong by 1 in tile 0; a batch whose prediction was already right there takes its weight away
     from dcm.tail import Tail
-    H, W = 16, 16
-    base = np.zeros((H, W, 3), np.float32)
-    mask = np.zeros((H, W), bool)
-    mask[::8, ::8] = True
-    tiles = tile_index((H, W), 8)
+    base, mask, tiles = _corner_grid(16, 16)
     flat = np.flatnonzero(~mask & (tiles == tiles[0, 0]))[:10]
     vals = np.ones((flat.size, 3), np.float32)
     plain = Tail(base, mask, tile=8, err_pow=1.5, gap_pow=0.0, batch=5)
@@ -261,12 +265,8 @@ def test_farthest_points_fill_the_widest_holes_first():
 
 def test_tail_spread_takes_its_share_by_coverage():
     from dcm.tail import Tail
-    H, W = 32, 32
-    base = np.zeros((H, W, 3), np.float32)
+    base, mask, tiles = _corner_grid(32, 32)
     base[:4, :8] = 0.5  # the only tile with a range: the weighted draw goes there
-    mask = np.zeros((H, W), bool)
-    mask[::8, ::8] = True
-    tiles = tile_index((H, W), 8)
     t = Tail(base, mask, tile=8, err_pow=1.5, gap_pow=2.0, batch=32, spread=0.5)
     q = t.next_batch(mask, np.random.default_rng(0))
     assert q.size == 32 and np.unique(q).size == 32
@@ -320,27 +320,12 @@ def test_tone_and_judge_off_are_the_plain_tail_and_on_move_it():
         DCMSampler(tail_judge="both")
 
 
-def test_judge_change_keeps_the_share_in_its_bounds_and_moves_it():
-    img, _ = _ramp_with_texture((96, 120))
-    n = img.size // 3
-    s = DCMSampler(tail=6, tail_judge="change").bind(PixelOracle(Reference(img)), seed=0)
-    shares = []
-    while s.oracle.n_evaluated < int(0.4 * n):
-        s.step(n // 200)
-        if s._tail is not None:
-            shares.append(s._share)
-    assert all(0.2 <= x <= 0.9 for x in shares)
-    assert len(set(shares)) > 2
-
-
 def test_fine_follows_the_residual_inside_a_tile():
     # one 8x8 tile whose residuals are all in its top-left 4x4 quarter: the plain tail spreads its draw over
     # the whole tile, the fine one keeps it in that quarter, whose mean is (4 * 1 + 2 * 0.5) / (4 + 2)
     from dcm.tail import Tail
     H, W = 16, 16
-    base = np.zeros((H, W, 3), np.float32)
-    mask = np.zeros((H, W), bool)
-    mask[::8, ::8] = True
+    base, mask, _ = _corner_grid(H, W)
     r, c = np.array([1, 1, 2, 2, 1, 2, 5, 6]), np.array([1, 2, 1, 2, 5, 6, 1, 6])
     flat = r * W + c
     vals = np.zeros((8, 3), np.float32)
