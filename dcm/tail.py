@@ -264,22 +264,22 @@ class Tail:
         r, c = np.divmod(flat, self.shape[1])
         d = np.abs((values - self.base[r, c]) @ LUMA).astype(np.float64)
         t = self.tiles[r, c]
-        ref = self.base[r, c] if pred is None else pred
-        if self.mean is None:
-            e = np.abs((values - ref) @ LUMA)
+        if self.mean is not None:
+            ref = self.base[r, c] if pred is None else pred
+            e = np.abs(self._tone(values @ LUMA) - self._tone(ref @ LUMA)).astype(np.float64)
         else:
-            e = np.abs(self._tone(values @ LUMA) - self._tone(ref @ LUMA))
+            e = d if pred is None else np.abs((values - pred) @ LUMA).astype(np.float64)
         if pred is None:
-            np.add.at(self.err_sum, t, e.astype(np.float64))
+            np.add.at(self.err_sum, t, e)
             np.add.at(self.err_n, t, 1.0)
             if self.fine is not None:
                 f = self.fine[r, c]
-                np.add.at(self.fine_sum, f, e.astype(np.float64))
+                np.add.at(self.fine_sum, f, e)
                 np.add.at(self.fine_n, f, 1.0)
         else:
             self.err_sum[t] = 0.0
             self.err_n[t] = 0.0
-            np.add.at(self.err_sum, t, e.astype(np.float64))
+            np.add.at(self.err_sum, t, e)
             np.add.at(self.err_n, t, 1.0)
         self.recorded = True
         self.last_err = float(d.mean()) if d.size else None  # in luminance, as the share rule compares it

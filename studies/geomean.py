@@ -71,8 +71,9 @@ def table(run_dirs, *, target="dcm", others=OTHERS, checkpoint=6.0, scenes=None,
     """Rows ``(scene, metric, target value, best other, its value, ratio, floored)`` and ``{metric: geomean}``.
 
     ``floored``: the floor, where it raised either value (``use_floor``), else 0.
-    The geomean leaves out the rows of ratio 0 (the target exact, the best
-    other not), which only happen without a floor.
+    The geomean leaves out the rows of ratio 0: the target exact where the
+    best other is not, which a noise floor rules out, so only on a scene
+    without one (or with ``use_floor=False``).
     """
     m = means(run_dirs, checkpoint)
     fl = floors(run_dirs) if use_floor else {}
@@ -144,7 +145,7 @@ def main(argv=None):
         wins = sum(1 for r in rows if r[1] == metric and r[5] < 1)
         n = sum(1 for r in rows if r[1] == metric)
         exact = sum(1 for r in rows if r[1] == metric and r[5] == 0)
-        also = f"; exact on {exact} more, left out of the geomean" if exact else ""
+        also = f"; exact on {exact} of them, left out of the geomean" if exact else ""
         print(f"geomean ratio {metric}: {g:.3f}  (lowest on {wins} of {n} scenes{also})")
 
 
