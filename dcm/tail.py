@@ -43,6 +43,8 @@ _PULL_LEVELS = 2
 _GAIN_MAX = 4.0
 # weight of a tile's mean residual in its half-size tiles' means, in residuals (``fine``)
 _FINE_PRIOR = 2.0
+# halvings of the tile that ``fine`` follows (1: 4x4 quarters of an 8x8 tile; 2: their 2x2 quarters too)
+_FINE_LEVELS = 1
 
 __all__ = ["tile_range", "draw_batch", "farthest_points", "residual_image", "pull_push", "Tail"]
 
@@ -202,14 +204,18 @@ class Tail:
         self.prior = tile_range(self._tone(base @ LUMA), self.tiles, self.n_tiles)
         self.err_sum = np.zeros(self.n_tiles)
         self.err_n = np.zeros(self.n_tiles)
-        self.fine = None
-        if fine and tile >= 2:
-            self.fine = tile_index(self.shape, tile // 2)
-            n_fine = int(self.fine.max()) + 1
-            self.parent = np.zeros(n_fine, np.int64)
-            self.parent[self.fine.ravel()] = self.tiles.ravel()
-            self.fine_sum = np.zeros(n_fine)
-            self.fine_n = np.zeros(n_fine)
+        # fine: per halving, (tile index, parent of each tile, residual sums, counts)
+        self.fine = []
+        up = self.tiles
+        for j in range(1, _FINE_LEVELS + 1 if fine else 1):
+            if tile >> j < 1:
+                break
+            idx = tile_index(self.shape, tile >> j)
+            n_fine = int(idx.max()) + 1
+            parent = np.zeros(n_fine, np.int64)
+            parent[idx.ravel()] = up.ravel()
+            self.fine.append((idx, parent, np.zeros(n_fine), np.zeros(n_fine)))
+            up = idx
         self.err_pow = float(err_pow)
         self.gap_pow = float(gap_pow)
         self.batch = int(batch)
@@ -240,12 +246,12 @@ class Tail:
         if far.size:
             taken = mask.copy()
             taken.ravel()[far] = True
-        if self.fine is None:
+        if not self.fine:
             weight = ((est + self.floor) ** self.err_pow)[self.tiles]
         else:
-            k = _FINE_PRIOR
-            sub = (self.fine_sum + k * est[self.parent]) / (self.fine_n + k)
-            weight = ((sub + self.floor) ** self.err_pow)[self.fine]
+            for _, parent, fsum, fn in self.fine:
+                est = (fsum + _FINE_PRIOR * est[parent]) / (fn + _FINE_PRIOR)
+            weight = ((est + self.floor) ** self.err_pow)[self.fine[-1][0]]
         if self.gap_pow:
             weight = weight * distance_transform_edt(~taken) ** self.gap_pow
         weight[taken] = 0.0
@@ -272,10 +278,10 @@ class Tail:
         if pred is None:
             np.add.at(self.err_sum, t, e)
             np.add.at(self.err_n, t, 1.0)
-            if self.fine is not None:
-                f = self.fine[r, c]
-                np.add.at(self.fine_sum, f, e)
-                np.add.at(self.fine_n, f, 1.0)
+            for idx, _, fsum, fn in self.fine:
+                f = idx[r, c]
+                np.add.at(fsum, f, e)
+                np.add.at(fn, f, 1.0)
         else:
             self.err_sum[t] = 0.0
             self.err_n[t] = 0.0

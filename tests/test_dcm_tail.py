@@ -341,6 +341,7 @@ def test_fine_follows_the_residual_inside_a_tile():
         q = t.next_batch(m, np.random.default_rng(0))
         share[fine] = quarter.ravel()[q].mean()
         if fine:
-            assert t.fine_sum.sum() == pytest.approx(4.0) and t.fine_n.sum() == 8
-            assert (t.fine_sum[0] + 2 * 0.5) / (t.fine_n[0] + 2) == pytest.approx(5 / 6)
+            _, _, fsum, fn = t.fine[0]
+            assert fsum.sum() == pytest.approx(4.0) and fn.sum() == 8
+            assert (fsum[0] + 2 * 0.5) / (fn[0] + 2) == pytest.approx(5 / 6)
     assert share[True] > share[False] + 0.2
