@@ -210,6 +210,14 @@ class DCMSampler(Sampler):
         Edge blocks of one iteration are taken in this many slices in that
         order, each through the whole Fig. 9 sequence (1 = every block's
         spacing-4 pixels before any block's spacing-2 ones).
+    express : float
+        Elementary edge blocks that each hold at least this percentage of
+        the edge blocks' summed boundary range (from their corners) go
+        through the whole Fig. 9 sequence before the other blocks' spacing-4
+        pass (not in the paper; 0 = off; at most ``100 / express`` blocks). A
+        light source or a star holds most of the L1 error at 2-4 % (cornell
+        at 2 %: 79 % of it in the brightest 1 % of the pixels), and the
+        spacing-4 pass over every edge block delays its boundary.
     quads : {'full', 'cross'}
         How far a complex block's Fig. 9 (e)-(h) goes in its own round:
         ``'full'`` evaluates its quads' boundaries (its own boundary and its
@@ -250,6 +258,7 @@ class DCMSampler(Sampler):
         "noise_k": Param(4.0, number(min=0)),
         "order": Param("contrast", choice("contrast", "random")),
         "chunks": Param(4, integer(min=1)),
+        "express": Param(0.0, number(min=0, max=100)),
         "quads": Param("full", choice("full", "cross")),
         "abs_tc": Param(0.03, number(min=0)),
         "probe": Param(None, optional_flag()),
@@ -817,6 +826,13 @@ class DCMSampler(Sampler):
         nch = int(self.config["chunks"])
         idx = self._order(lv, idx)
         if nch > 1 and lv.size >= 4:
+            if self.config["express"] and lv.size == self.block:
+                fast = self._express_blocks(lv, idx)
+                if fast.size:
+                    yield from self._boundary_part(lv, fast)
+                    idx = idx[~np.isin(idx, fast)]
+                    if idx.size == 0:
+                        return
             # Fig. 9 (b) for every block first: cheap, and it ranks the blocks better than corners alone
             buf = np.empty(int(lv.perimeters[idx].sum()), np.int64)
             n = spacing_pixels(lv.r0, lv.r1, lv.c0, lv.c1, idx, lv.size // 2, self.shape[1], buf)
@@ -833,6 +849,15 @@ class DCMSampler(Sampler):
                 yield from self._descend(lv, part)
             if k + 1 == int(self.config["early_smooth"]) and lv.size == self.block:
                 yield self._new(self._smooth_quad_corners(lv))
+
+    def _express_blocks(self, lv, idx):
+        """The blocks of ``idx`` that each hold ``express`` % or more of their summed boundary range."""
+        rng_ = np.empty(idx.size)
+        boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
+        tot = float(rng_.sum())
+        if tot <= 0:
+            return idx[:0]
+        return idx[rng_ >= float(self.config["express"]) / 100 * tot]
 
     def _boundary_part(self, lv, idx):
         W = self.shape[1]

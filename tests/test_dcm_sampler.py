@@ -531,3 +531,41 @@ def test_creating_quads_never_makes_the_image_worse():
         errs.append(rel_l1(s.reconstruct(), ref.radiance))
     assert max(errs) <= e0 * 1.03
     assert errs[-1] < 0.5 * e0
+
+
+def _lamp(H=96, W=128):
+    """A dim ramp with one small, very bright square: the light that holds most of the L1 error early."""
+    r, c = np.mgrid[0:H, 0:W]
+    img = rgb(0.2 + 0.3 * ((c // 5 + r // 7) % 2))  # a dim checker: edge blocks everywhere
+    img[37:43, 53:59] = 200.0
+    return img
+
+
+def test_express_finishes_the_lamps_blocks_first():
+    # the square spans the 8x8 blocks of rows 32-47 and cols 48-63 (4 blocks); with express they get their
+    # whole boundary before the checker's many edge blocks get their spacing-4 pass, so 400 pixels past the
+    # corners their boundaries are complete and the error is far lower; without, they wait for that pass
+    img = _lamp()
+    n = img.shape[0] * img.shape[1]
+    plain = DCMSampler().bind(PixelOracle(Reference(img)), seed=0)
+    fast = DCMSampler(express=1).bind(PixelOracle(Reference(img)), seed=0)
+    while "end_subdivision" not in plain.stage_marks:
+        plain.step(64)
+    k = plain.stage_marks["end_subdivision"] + 400
+    plain.run_to(k)
+    fast.run_to(k)
+    ring = np.zeros(img.shape[:2], bool)
+    for r0 in (32, 40):
+        for c0 in (48, 56):
+            ring[r0:r0 + 9, c0] = ring[r0:r0 + 9, c0 + 8] = True
+            ring[r0, c0:c0 + 9] = ring[r0 + 8, c0:c0 + 9] = True
+    assert fast.oracle.mask[ring].all() and not plain.oracle.mask[ring].all()
+    assert rel_l1(fast.reconstruct(), img) < 0.5 * rel_l1(plain.reconstruct(), img)
+    fast.run_to(n)
+    np.testing.assert_array_equal(fast.reconstruct(), img)
+
+
+@pytest.mark.parametrize("bad", [-1, 101, "yes"])
+def test_express_is_checked(bad):
+    with pytest.raises(SamplerError, match="express"):
+        DCMSampler(express=bad)
