@@ -828,6 +828,7 @@ class DCMSampler(Sampler):
         if nch > 1 and lv.size >= 4:
             if self.config["express"] and lv.size == self.block:
                 fast = self._express_blocks(lv, idx)
+                self._count("express", fast.size)
                 if fast.size:
                     yield from self._boundary_part(lv, fast)
                     idx = idx[~np.isin(idx, fast)]

@@ -71,7 +71,7 @@ def main(argv=None):
     print(f"{'8x8 blocks':<18} {'edge':>6} {'budget':>7} {'L1':>7}")
     for label, e, b, l1 in rows:
         print(f"{label:<18} {e:>6.2f} {b:>7.3f} {l1:>7.3f}")
-    keys = ("edge_", "probed_", "probe_edge_", "peaks_", "dense_", "complex_")
+    keys = ("edge_", "probed_", "probe_edge_", "peaks_", "dense_", "complex_", "express")
     print("counts:", ", ".join(f"{k}={v}" for k, v in counts.items() if k.startswith(keys)))
 
 
