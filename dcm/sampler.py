@@ -49,6 +49,12 @@ from .tail import Tail, residual_image
 __all__ = ["DCMSampler", "DCMPaperSampler"]
 
 
+def _split(tail_score, plan_score):
+    """``tail_share='auto'``: the tail's share of the next cycle, its score's share of both (0.2 to 0.9)."""
+    tot = tail_score + plan_score
+    return 0.5 if tot <= 0 else min(max(tail_score / tot, 0.2), 0.9)
+
+
 class DCMSampler(Sampler):
     """Directional Coherence Map sampler (Guo 1998).
 
@@ -419,7 +425,7 @@ class DCMSampler(Sampler):
                 return True
             take = self._queue[self._qpos : self._qpos + (goal - self.oracle.n_evaluated)]
             done = self._evaluate_flat(take)
-            if self._tail is not None and self.config["tail_share"] == "auto" and done.size:
+            if self._tail is not None and self._judge in ("residual", "current") and done.size:
                 self._plan_new.append(done)
             self._qpos += take.size
         return True
@@ -440,12 +446,11 @@ class DCMSampler(Sampler):
         self._plan_left = True
         self._plan_new = []  # DCM's pixels of the current cycle (tail_share='auto')
         self._share = 0.5 if self.config["tail_share"] == "auto" else float(self.config["tail_share"])
-        self._judge_change = self.config["tail_share"] == "auto" and self.config["tail_judge"] == "change"
+        self._judge = self.config["tail_judge"] if self.config["tail_share"] == "auto" else None
         self._judged = None  # (image, n_evaluated) at the last cut of a cycle (tail_judge='change')
         self._gain_tail = None  # the tail's last batch's image change per pixel
-        self._judge_current = self.config["tail_share"] == "auto" and self.config["tail_judge"] == "current"
         self._cycle_img = None  # the image when the cycle's batch was drawn (tail_judge='current')
-        if self._judge_change:
+        if self._judge == "change":
             self._judged = (self._tail.base @ LUMA, self.oracle.n_evaluated)
 
     def _update_share(self):
@@ -469,8 +474,7 @@ class DCMSampler(Sampler):
             img = self._cycle_img.reshape(-1, 3)
             e_tail = float(np.abs((self._vals.reshape(-1, 3)[t.queue] - img[t.queue]) @ LUMA).mean())
             d = float(np.abs((self._vals[r, c] - img[flat]) @ LUMA).mean())
-        tot = e_tail + d
-        self._share = 0.5 if tot <= 0 else min(max(e_tail / tot, 0.2), 0.9)
+        self._share = _split(e_tail, d)
 
     def _image_change(self):
         """Mean absolute luminance change of the image since the last cut, per pixel spent; the image is cut anew."""
@@ -480,18 +484,11 @@ class DCMSampler(Sampler):
             return None
         return float(np.abs(img - prev[0]).sum()) / (n - prev[1])
 
-    def _judge_after_tail(self):
-        """``tail_judge='change'``: the change the tail's batch made (the cut before it is the last cycle's end)."""
-        self._gain_tail = self._image_change()
-
     def _judge_after_plan(self):
         """``tail_judge='change'``: the change DCM's pixels of the cycle made, and the share from both sides."""
-        self._plan_new = []
         g_plan = self._image_change()
-        if self._gain_tail is None or g_plan is None:
-            return
-        tot = self._gain_tail + g_plan
-        self._share = 0.5 if tot <= 0 else min(max(self._gain_tail / tot, 0.2), 0.9)
+        if self._gain_tail is not None and g_plan is not None:
+            self._share = _split(self._gain_tail, g_plan)
 
     def _tail_base(self):
         """DCM's image of its own pixels now: the frozen base until DCM's schedule moves on (``tail_share``)."""
@@ -518,10 +515,10 @@ class DCMSampler(Sampler):
                 if t.queue.size and not t.recorded:
                     t.record(t.queue, self._vals.reshape(-1, 3)[t.queue], pred=self._tail_pred)
                     self._owed = int(round(t.batch * (1.0 - self._share) / self._share))
-                    if self._judge_change:
-                        self._judge_after_tail()
+                    if self._judge == "change":
+                        self._gain_tail = self._image_change()  # the cut before it ended the last cycle
                     continue
-                if self._judge_change:
+                if self._judge == "change":
                     self._judge_after_plan()
                 else:
                     self._update_share()
@@ -529,12 +526,12 @@ class DCMSampler(Sampler):
                 if t.next_batch(self._mask, self.rng).size == 0:
                     return
                 self._tail_pred = None
-                if self.config["tail_track"] or self._judge_current:
+                if self.config["tail_track"] or self._judge == "current":
                     img = residual_image(t.base, self._vals, self._mask, fill=self.config["tail_fill"],
                                          gain=self.config["tail_gain"])
                     if self.config["tail_track"]:
                         self._tail_pred = img.reshape(-1, 3)[t.queue]
-                    if self._judge_current:
+                    if self._judge == "current":
                         self._cycle_img = img
             take = t.queue[t.pos : t.pos + self.oracle.remaining]
             self._evaluate_flat(take)
@@ -641,12 +638,17 @@ class DCMSampler(Sampler):
 
     def _order(self, lv, idx):
         """Edge blocks in seeded random order, then (``order='contrast'``) by decreasing boundary range."""
+        return self._ranked(lv, idx)[0]
+
+    def _ranked(self, lv, idx):
+        """:meth:`_order`'s blocks and their boundary ranges (None for ``order='random'``)."""
         idx = idx[self.rng.permutation(idx.size)]
         if self.config["order"] == "random" or idx.size == 0:
-            return idx
+            return idx, None
         rng_ = np.empty(idx.size)
         boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
-        return idx[np.argsort(-rng_, kind="stable")]
+        rank = np.argsort(-rng_, kind="stable")
+        return idx[rank], rng_[rank]
 
     def _count(self, key, n):
         self.counts[key] = self.counts.get(key, 0) + int(n)
@@ -824,10 +826,10 @@ class DCMSampler(Sampler):
         if idx.size == 0:
             return
         nch = int(self.config["chunks"])
-        idx = self._order(lv, idx)
+        idx, ranges = self._ranked(lv, idx)
         if nch > 1 and lv.size >= 4:
             if self.config["express"] and lv.size == self.block:
-                fast = self._express_blocks(lv, idx)
+                fast = self._express_blocks(lv, idx, ranges)
                 self._count("express", fast.size)
                 if fast.size:
                     yield from self._boundary_part(lv, fast)
@@ -851,10 +853,14 @@ class DCMSampler(Sampler):
             if k + 1 == int(self.config["early_smooth"]) and lv.size == self.block:
                 yield self._new(self._smooth_quad_corners(lv))
 
-    def _express_blocks(self, lv, idx):
-        """The blocks of ``idx`` that each hold ``express`` % or more of their summed boundary range."""
-        rng_ = np.empty(idx.size)
-        boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
+    def _express_blocks(self, lv, idx, rng_=None):
+        """The blocks of ``idx`` that each hold ``express`` % or more of their summed boundary range.
+
+        ``rng_``: those ranges, if :meth:`_ranked` has them.
+        """
+        if rng_ is None:
+            rng_ = np.empty(idx.size)
+            boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
         tot = float(rng_.sum())
         if tot <= 0:
             return idx[:0]
