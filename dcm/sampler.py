@@ -224,6 +224,12 @@ class DCMSampler(Sampler):
         light source or a star holds most of the L1 error at 2-4 % (cornell
         at 2 %: 79 % of it in the brightest 1 % of the pixels), and the
         spacing-4 pass over every edge block delays its boundary.
+    express_even : float
+        An express block must also hold at least this many times an even
+        share of the summed range (``1 / N`` of it, for ``N`` elementary edge
+        blocks); 0 = no such condition. Either one alone turns express on. Where a scene has few edge blocks,
+        every one of them holds ``express`` % (test_directional_direct: 81 of
+        109 at 1 %), and without it express would skip the ranking pass.
     quads : {'full', 'cross'}
         How far a complex block's Fig. 9 (e)-(h) goes in its own round:
         ``'full'`` evaluates its quads' boundaries (its own boundary and its
@@ -265,6 +271,7 @@ class DCMSampler(Sampler):
         "order": Param("contrast", choice("contrast", "random")),
         "chunks": Param(4, integer(min=1)),
         "express": Param(0.0, number(min=0, max=100)),
+        "express_even": Param(0.0, number(min=0)),
         "quads": Param("full", choice("full", "cross")),
         "abs_tc": Param(0.03, number(min=0)),
         "probe": Param(None, optional_flag()),
@@ -828,7 +835,7 @@ class DCMSampler(Sampler):
         nch = int(self.config["chunks"])
         idx, ranges = self._ranked(lv, idx)
         if nch > 1 and lv.size >= 4:
-            if self.config["express"] and lv.size == self.block:
+            if (self.config["express"] or self.config["express_even"]) and lv.size == self.block:
                 fast = self._express_blocks(lv, idx, ranges)
                 self._count("express", fast.size)
                 if fast.size:
@@ -854,7 +861,8 @@ class DCMSampler(Sampler):
                 yield self._new(self._smooth_quad_corners(lv))
 
     def _express_blocks(self, lv, idx, rng_=None):
-        """The blocks of ``idx`` that each hold ``express`` % or more of their summed boundary range.
+        """The blocks of ``idx`` that each hold ``express`` % or more of their summed boundary range,
+        and ``express_even`` times an even share (``1 / idx.size``) of it or more.
 
         ``rng_``: those ranges, if :meth:`_ranked` has them.
         """
@@ -864,7 +872,8 @@ class DCMSampler(Sampler):
         tot = float(rng_.sum())
         if tot <= 0:
             return idx[:0]
-        return idx[rng_ >= float(self.config["express"]) / 100 * tot]
+        share = max(float(self.config["express"]) / 100, float(self.config["express_even"]) / idx.size)
+        return idx[rng_ >= share * tot]
 
     def _boundary_part(self, lv, idx):
         W = self.shape[1]

@@ -565,6 +565,36 @@ def test_express_finishes_the_lamps_blocks_first():
     np.testing.assert_array_equal(fast.reconstruct(), img)
 
 
+def _express_count(img, **kw):
+    s = DCMSampler(**kw).bind(PixelOracle(Reference(img)), seed=0)
+    while "end_subdivision" not in s.stage_marks:
+        s.step(64)
+    s.step(64)
+    return s.counts.get("express", 0)
+
+
+def test_express_even_leaves_a_scene_of_equal_edge_blocks_alone():
+    # six equal squares on black: 24 edge blocks, each about 1/24 of the summed range, so every one holds
+    # 1 % and express alone sends all of them through Fig. 9, skipping the ranking pass; none holds 4 times
+    # an even share. The lamp's 4 blocks stand out of the checker's hundreds by far more than 4 times.
+    img = np.zeros((64, 96, 3), np.float32)
+    for r0 in (12, 36):
+        for c0 in (12, 44, 76):
+            img[r0:r0 + 8, c0:c0 + 8] = 1.0
+    assert _express_count(img, express=1) == 24
+    assert _express_count(img, express=1, express_even=4) == 0
+    assert _express_count(img, express_even=4) == 0
+    lamp = _lamp()
+    assert _express_count(lamp, express=1) == _express_count(lamp, express=1, express_even=4) == 4
+    assert _express_count(lamp, express_even=32) == 4
+
+
+@pytest.mark.parametrize("bad", [-1, "yes"])
+def test_express_even_is_checked(bad):
+    with pytest.raises(SamplerError, match="express_even"):
+        DCMSampler(express_even=bad)
+
+
 @pytest.mark.parametrize("bad", [-1, 101, "yes"])
 def test_express_is_checked(bad):
     with pytest.raises(SamplerError, match="express"):
