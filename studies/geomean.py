@@ -15,7 +15,8 @@ of two noises. ``dcm-bench leaderboard`` divides by the best of all
 samplers, the target included; this divides by the best of the others, so
 a ratio below 1 is a win. ``--curve`` prints, instead of one checkpoint's
 rows, the geometric mean and the worst scene at each of several
-checkpoints, as measured and with the floor (issue 24's target table).
+checkpoints, as measured and with the floor (issue 24's target table), and
+at which of them the target holds (geomean <= 1 and worst <= 1.25).
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ from bench.store.rundir import read_floors
 SPLIT = Path(__file__).resolve().parents[1] / "bench" / "configs" / "split.toml"
 OTHERS = ("painter", "adaptive", "stratified", "random")
 METRICS = ("rel_l1", "flip")
+# issue 24's target at each checkpoint and metric: the geomean ratio at most 1, the worst scene at most 1.25
+GEOMEAN_MAX, WORST_MAX = 1.0, 1.25
 
 
 def split_scenes(half, path=SPLIT):
@@ -103,6 +106,7 @@ def curve(run_dirs, checkpoints, *, target="dcm", others=OTHERS, scenes=None):
     for use_floor in (False, True):
         lines += ["with the noise-floor rule" if use_floor else "as measured", "",
                   "| | " + " | ".join(f"{c:g}%" for c in checkpoints) + " |", "|---|" + "---|" * len(checkpoints)]
+        met = {c: [] for c in checkpoints}
         for metric in METRICS:
             geos, worst = [], []
             for c in checkpoints:
@@ -114,9 +118,16 @@ def curve(run_dirs, checkpoints, *, target="dcm", others=OTHERS, scenes=None):
                 geos.append(f"{cell} (+{exact} exact)" if exact else cell)
                 w = max(mine, key=lambda r: r[5]) if mine else None
                 worst.append(f"{w[5]:.2f} ({w[0]})" if w else "")
+                # issue 24's target, on the rounded cells as printed (an all-exact metric has no geomean: met)
+                if mine and float(cell or 0) <= GEOMEAN_MAX and round(w[5], 2) <= WORST_MAX:
+                    met[c].append(metric)
             lines.append(f"| {metric}, geomean | " + " | ".join(geos) + " |")
             lines.append(f"| {metric}, worst | " + " | ".join(worst) + " |")
-        lines.append("")
+        cells = [" + ".join(met[c]) if met[c] else "no" for c in checkpoints]
+        lines.append(f"| target met | " + " | ".join(cells) + " |")
+        n = sum(len(v) for v in met.values())
+        lines += ["", f"target met (geomean <= {GEOMEAN_MAX:g} and worst <= {WORST_MAX:g}) in {n} of "
+                      f"{len(METRICS) * len(checkpoints)} checkpoint-metric cells", ""]
     return lines
 
 

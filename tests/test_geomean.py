@@ -56,3 +56,16 @@ def test_an_exact_target_is_left_out_of_the_plain_geomean_and_counted(tmp_path):
     assert geo["rel_l1"] == pytest.approx(math.sqrt(0.5 * 2.5))
     plain = geomean.curve([run], [6.0], others=("painter",))
     assert f"| rel_l1, geomean | {math.sqrt(0.5 * 2.5):.2f} (+1 exact) |" in plain
+
+
+def test_curve_says_where_the_target_holds(tmp_path):
+    # as measured the worst scene is 2.5 (over 1.25); with the floor the geomean is 0.71 and the worst 1.0
+    run = write_run(tmp_path / "run", VALUES, FLOORS)
+    lines = geomean.curve([run], [6.0], others=("painter",))
+    plain, floored = lines[: len(lines) // 2], lines[len(lines) // 2:]
+    assert "| target met | no |" in plain and any(" in 0 of 2 " in ln for ln in plain)
+    assert "| target met | rel_l1 |" in floored and any(" in 1 of 2 " in ln for ln in floored)
+    # a worst scene of 1.3 alone breaks it: dcm 1.3 times painter on one scene, 0.5 on the other
+    near = {"a": VALUES["a"], "c": {"dcm": (0.13, 0.13), "painter": (0.10, 0.10)}}
+    lines = geomean.curve([write_run(tmp_path / "near", near, FLOORS)], [6.0], others=("painter",))
+    assert "| rel_l1, worst | 1.30 (c) |" in lines and "| target met | no |" in lines
