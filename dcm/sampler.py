@@ -230,6 +230,13 @@ class DCMSampler(Sampler):
         blocks); 0 = no such condition. Either one alone turns express on. Where a scene has few edge blocks,
         every one of them holds ``express`` % (test_directional_direct: 81 of
         109 at 1 %), and without it express would skip the ranking pass.
+    rank : float
+        Share in ``[0.01, 1]`` of the edge blocks, by their corners' range,
+        that get the ranking pass (Fig. 9 (b) before any slice); the others
+        get those pixels in their slice (not in the paper; 1 = all, the
+        default: at 0.5 the tune half's rel L1 at 4 % falls to 0.70 of
+        ``dcm``'s, but its FLIP rises 4-13 % at 4-30 %,
+        docs/results/curve-diagnosis.md).
     quads : {'full', 'cross'}
         How far a complex block's Fig. 9 (e)-(h) goes in its own round:
         ``'full'`` evaluates its quads' boundaries (its own boundary and its
@@ -272,6 +279,7 @@ class DCMSampler(Sampler):
         "chunks": Param(4, integer(min=1)),
         "express": Param(0.0, number(min=0, max=100)),
         "express_even": Param(0.0, number(min=0)),
+        "rank": Param(1.0, number(min=0.01, max=1)),
         "quads": Param("full", choice("full", "cross")),
         "abs_tc": Param(0.03, number(min=0)),
         "probe": Param(None, optional_flag()),
@@ -844,8 +852,11 @@ class DCMSampler(Sampler):
                     if idx.size == 0:
                         return
             # Fig. 9 (b) for every block first: cheap, and it ranks the blocks better than corners alone
-            buf = np.empty(int(lv.perimeters[idx].sum()), np.int64)
-            n = spacing_pixels(lv.r0, lv.r1, lv.c0, lv.c1, idx, lv.size // 2, self.shape[1], buf)
+            pre = idx
+            if float(self.config["rank"]) < 1:
+                pre = idx[:max(1, int(np.ceil(float(self.config["rank"]) * idx.size)))]
+            buf = np.empty(int(lv.perimeters[pre].sum()), np.int64)
+            n = spacing_pixels(lv.r0, lv.r1, lv.c0, lv.c1, pre, lv.size // 2, self.shape[1], buf)
             yield self._new(buf[:n])
             idx = self._order(lv, idx)
             if lv.size == self.block:

@@ -589,10 +589,36 @@ def test_express_even_leaves_a_scene_of_equal_edge_blocks_alone():
     assert _express_count(lamp, express_even=32) == 4
 
 
-@pytest.mark.parametrize("bad", [-1, "yes"])
-def test_express_even_is_checked(bad):
-    with pytest.raises(SamplerError, match="express_even"):
-        DCMSampler(express_even=bad)
+def _side_midpoints(s, blocks):
+    lv, W = s._levels[0], s.shape[1]
+    r0, r1, c0, c1 = (getattr(lv, a)[blocks].astype(np.int64) for a in ("r0", "r1", "c0", "c1"))
+    return np.stack([(r0 + 4) * W + c0, (r0 + 4) * W + c1, r0 * W + c0 + 4, r1 * W + c0 + 4], axis=1)
+
+
+def test_rank_gives_the_ranking_pass_to_the_strongest_blocks_only():
+    # the ranking pass is the elementary edge blocks' side midpoints (spacing 4); the lamp's 4 blocks (rows
+    # 32-47, cols 48-63) have by far the strongest corners. After as many pixels as the whole pass takes,
+    # rank=1 has nearly all of them; rank=0.05 has the lamp's and its slice's, the rest waiting for theirs
+    img = _lamp()
+    seen = {}
+    for rank in (1.0, 0.05):
+        s = DCMSampler(rank=rank).bind(PixelOracle(Reference(img)), seed=0)
+        while "end_subdivision" not in s.stage_marks:
+            s.step(16)
+        edge = np.nonzero(s._levels[0].kind == EDGE)[0]
+        mids = np.unique(_side_midpoints(s, edge))
+        s.run_to(s.oracle.n_evaluated + int((~s.oracle.mask.ravel()[mids]).sum()))
+        lamp = np.isin(edge, [4 * 16 + 6, 4 * 16 + 7, 5 * 16 + 6, 5 * 16 + 7])  # 16 blocks a row
+        assert lamp.sum() == 4
+        seen[rank] = (s.oracle.mask.ravel()[mids].mean(), s.oracle.mask.ravel()[_side_midpoints(s, edge[lamp])].all())
+    assert seen[1.0][0] > 0.9 and seen[0.05][0] < 0.5
+    assert seen[0.05][1]
+
+
+@pytest.mark.parametrize("name, bad", [("express_even", -1), ("express_even", "yes"), ("rank", 0), ("rank", 1.5)])
+def test_express_even_and_rank_are_checked(name, bad):
+    with pytest.raises(SamplerError, match=name):
+        DCMSampler(**{name: bad})
 
 
 @pytest.mark.parametrize("bad", [-1, 101, "yes"])
