@@ -169,6 +169,24 @@ def boundary_range(r0s, r1s, c0s, c1s, idx, values, mask, out):
 
 
 @njit(cache=True)
+def boundary_tone_range(r0s, r1s, c0s, c1s, idx, values, mask, floor, out):
+    """``(max - min) / (max + floor)`` of the evaluated boundary luminances of blocks ``idx`` (0 if none)."""
+    for i in range(idx.size):
+        b = idx[i]
+        P = perimeter(r0s[b], r1s[b], c0s[b], c1s[b])
+        mx = -np.inf
+        mn = np.inf
+        for k in range(P):
+            r, c = pixel_at(r0s[b], r1s[b], c0s[b], c1s[b], k)
+            if mask[r, c]:
+                y = _LR * values[r, c, 0] + _LG * values[r, c, 1] + _LB * values[r, c, 2]
+                mx = max(mx, y)
+                mn = min(mn, y)
+        d = mx + floor
+        out[i] = (mx - mn) / d if mx >= mn and d > 0 else 0.0
+
+
+@njit(cache=True)
 def spacing_pixels(r0s, r1s, c0s, c1s, idx, sp, W, out):
     """Flat indices of the boundary pixels of blocks ``idx`` at spacing ``sp`` (Fig. 9), corners included."""
     n = 0

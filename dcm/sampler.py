@@ -25,6 +25,7 @@ from ._kernels import (
     boundary_coords_batch,
     boundary_crossings,
     boundary_range,
+    boundary_tone_range,
     covered,
     inner_start_batch,
     new_pixels,
@@ -212,6 +213,14 @@ class DCMSampler(Sampler):
         Order of edge blocks within an iteration (the paper does not say):
         by decreasing luminance range of their evaluated boundary pixels,
         or seeded random.
+    order_tone : float
+        With ``order='contrast'``, rank edge blocks by their boundary range
+        over its maximum plus ``order_tone`` times the mean corner luminance
+        (a relative contrast, as HDR-FLIP's exposures weigh an edge), not by
+        the absolute range (not in the paper; 0 = off, the default: at 0.5
+        the tune half's FLIP falls to 0.94-0.95 of ``dcm``'s at 6-10 %, its
+        rel L1 rises 3-5 %, and museum's rel L1 at 6 % by 10 %,
+        docs/results/curve-diagnosis.md).
     chunks : int
         Edge blocks of one iteration are taken in this many slices in that
         order, each through the whole Fig. 9 sequence (1 = every block's
@@ -280,6 +289,7 @@ class DCMSampler(Sampler):
         "express": Param(0.0, number(min=0, max=100)),
         "express_even": Param(0.0, number(min=0)),
         "rank": Param(1.0, number(min=0.01, max=1)),
+        "order_tone": Param(0.0, number(min=0)),
         "quads": Param("full", choice("full", "cross")),
         "abs_tc": Param(0.03, number(min=0)),
         "probe": Param(None, optional_flag()),
@@ -661,7 +671,11 @@ class DCMSampler(Sampler):
         if self.config["order"] == "random" or idx.size == 0:
             return idx, None
         rng_ = np.empty(idx.size)
-        boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
+        tone = float(self.config["order_tone"])
+        if tone > 0:
+            boundary_tone_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, tone * self._ybar, rng_)
+        else:
+            boundary_range(lv.r0, lv.r1, lv.c0, lv.c1, idx, self._vals, self._mask, rng_)
         rank = np.argsort(-rng_, kind="stable")
         return idx[rank], rng_[rank]
 

@@ -28,7 +28,8 @@ ALL_SPECS = registry.list_specs() + ["dcm[centres=true]", "dcm[fill=bilinear]", 
                                         "dcm[tail=6,tail_spread=0.25]", "dcm[tail=6,tail_tone=true]",
                                         "dcm[tail=6,tail_judge=change]", "dcm[tail=6,tail_fine=true]",
                                         "dcm[tail=6,tail_judge=current]", "dcm[express=1]",
-                                        "dcm[express_even=32]", "dcm[rank=0.5]"]
+                                        "dcm[express_even=32]", "dcm[rank=0.5]",
+                                        "dcm[order_tone=0.5]"]
 
 
 def _needs_renderer(spec):

@@ -615,7 +615,26 @@ def test_rank_gives_the_ranking_pass_to_the_strongest_blocks_only():
     assert seen[0.05][1]
 
 
-@pytest.mark.parametrize("name, bad", [("express_even", -1), ("express_even", "yes"), ("rank", 0), ("rank", 1.5)])
+def test_order_tone_ranks_a_dim_texture_before_a_bright_faint_one():
+    # left: a dim checker, 0.01 / 0.05 (range 0.04, 0.8 of its maximum); right: a bright one, 1.0 / 1.3 (range
+    # 0.3, 0.23 of it); both all edge blocks. By absolute range the bright blocks go first; relative to their
+    # maximum (plus a floor of 0.1 times the mean) the dim ones do, so past the ranking pass they get the pixels
+    r, c = np.mgrid[0:64, 0:128]
+    chk = ((r // 7 + c // 5) % 2).astype(np.float32)
+    img = rgb(np.where(c < 64, 0.01 + 0.04 * chk, 1.0 + 0.3 * chk))
+    share = {}
+    for tone in (0.0, 0.1):
+        s = DCMSampler(order_tone=tone).bind(PixelOracle(Reference(img)), seed=0)
+        while "end_subdivision" not in s.stage_marks:
+            s.step(16)
+        s.run_to(s.oracle.n_evaluated + 1200)
+        m = s.oracle.mask
+        share[tone] = m[:, :64].mean() - m[:, 64:].mean()
+    assert share[0.0] < -0.1 and share[0.1] > 0.1
+
+
+@pytest.mark.parametrize("name, bad", [("express_even", -1), ("express_even", "yes"), ("rank", 0), ("rank", 1.5),
+                                       ("order_tone", -1)])
 def test_express_even_and_rank_are_checked(name, bad):
     with pytest.raises(SamplerError, match=name):
         DCMSampler(**{name: bad})
