@@ -152,19 +152,25 @@ def boundary_coords_batch(r0s, r1s, c0s, c1s, idx, out_r, out_c):
 
 
 @njit(cache=True)
+def _boundary_extremes(r0, r1, c0, c1, values, mask):
+    """Largest and smallest luminance of the evaluated boundary pixels of one block (-inf, inf if none)."""
+    mx = -np.inf
+    mn = np.inf
+    for k in range(perimeter(r0, r1, c0, c1)):
+        r, c = pixel_at(r0, r1, c0, c1, k)
+        if mask[r, c]:
+            y = _LR * values[r, c, 0] + _LG * values[r, c, 1] + _LB * values[r, c, 2]
+            mx = max(mx, y)
+            mn = min(mn, y)
+    return mx, mn
+
+
+@njit(cache=True)
 def boundary_range(r0s, r1s, c0s, c1s, idx, values, mask, out):
     """Luminance range ``max - min`` of the evaluated boundary pixels of blocks ``idx``."""
     for i in range(idx.size):
         b = idx[i]
-        P = perimeter(r0s[b], r1s[b], c0s[b], c1s[b])
-        mx = -np.inf
-        mn = np.inf
-        for k in range(P):
-            r, c = pixel_at(r0s[b], r1s[b], c0s[b], c1s[b], k)
-            if mask[r, c]:
-                y = _LR * values[r, c, 0] + _LG * values[r, c, 1] + _LB * values[r, c, 2]
-                mx = max(mx, y)
-                mn = min(mn, y)
+        mx, mn = _boundary_extremes(r0s[b], r1s[b], c0s[b], c1s[b], values, mask)
         out[i] = mx - mn if mx >= mn else 0.0
 
 
@@ -173,15 +179,7 @@ def boundary_tone_range(r0s, r1s, c0s, c1s, idx, values, mask, floor, out):
     """``(max - min) / (max + floor)`` of the evaluated boundary luminances of blocks ``idx`` (0 if none)."""
     for i in range(idx.size):
         b = idx[i]
-        P = perimeter(r0s[b], r1s[b], c0s[b], c1s[b])
-        mx = -np.inf
-        mn = np.inf
-        for k in range(P):
-            r, c = pixel_at(r0s[b], r1s[b], c0s[b], c1s[b], k)
-            if mask[r, c]:
-                y = _LR * values[r, c, 0] + _LG * values[r, c, 1] + _LB * values[r, c, 2]
-                mx = max(mx, y)
-                mn = min(mn, y)
+        mx, mn = _boundary_extremes(r0s[b], r1s[b], c0s[b], c1s[b], values, mask)
         d = mx + floor
         out[i] = (mx - mn) / d if mx >= mn and d > 0 else 0.0
 
