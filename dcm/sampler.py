@@ -220,7 +220,8 @@ class DCMSampler(Sampler):
         the absolute range (not in the paper; 0 = off, the default: at 0.5
         the tune half's FLIP falls to 0.94-0.95 of ``dcm``'s at 6-10 %, its
         rel L1 rises 3-5 %, and museum's rel L1 at 6 % by 10 %,
-        docs/results/curve-diagnosis.md).
+        docs/results/curve-diagnosis.md). ``express`` then weighs these
+        relative ranges too.
     chunks : int
         Edge blocks of one iteration are taken in this many slices in that
         order, each through the whole Fig. 9 sequence (1 = every block's
@@ -236,9 +237,10 @@ class DCMSampler(Sampler):
     express_even : float
         An express block must also hold at least this many times an even
         share of the summed range (``1 / N`` of it, for ``N`` elementary edge
-        blocks); 0 = no such condition. Either one alone turns express on. Where a scene has few edge blocks,
-        every one of them holds ``express`` % (test_directional_direct: 81 of
-        109 at 1 %), and without it express would skip the ranking pass.
+        blocks; not in the paper; 0 = no such condition). Either setting
+        alone turns express on. Where a scene has few edge blocks, every one
+        holds ``express`` % (test_directional_direct: 81 of 109 at 1 %), and
+        express alone would skip the ranking pass there.
     rank : float
         Share in ``[0.01, 1]`` of the edge blocks, by their corners' range,
         that get the ranking pass (Fig. 9 (b) before any slice); the others

@@ -124,7 +124,7 @@ def curve(run_dirs, checkpoints, *, target="dcm", others=OTHERS, scenes=None):
             lines.append(f"| {metric}, geomean | " + " | ".join(geos) + " |")
             lines.append(f"| {metric}, worst | " + " | ".join(worst) + " |")
         cells = [" + ".join(met[c]) if met[c] else "no" for c in checkpoints]
-        lines.append(f"| target met | " + " | ".join(cells) + " |")
+        lines.append("| target met | " + " | ".join(cells) + " |")
         n = sum(len(v) for v in met.values())
         lines += ["", f"target met (geomean <= {GEOMEAN_MAX:g} and worst <= {WORST_MAX:g}) in {n} of "
                       f"{len(METRICS) * len(checkpoints)} checkpoint-metric cells", ""]

@@ -635,7 +635,7 @@ def test_order_tone_ranks_a_dim_texture_before_a_bright_faint_one():
 
 @pytest.mark.parametrize("name, bad", [("express_even", -1), ("express_even", "yes"), ("rank", 0), ("rank", 1.5),
                                        ("order_tone", -1)])
-def test_express_even_and_rank_are_checked(name, bad):
+def test_the_schedule_settings_are_checked(name, bad):
     with pytest.raises(SamplerError, match=name):
         DCMSampler(**{name: bad})
 
