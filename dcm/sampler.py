@@ -242,12 +242,12 @@ class DCMSampler(Sampler):
         holds ``express`` % (test_directional_direct: 81 of 109 at 1 %), and
         express alone would skip the ranking pass there.
     rank : float
-        Share in ``[0.01, 1]`` of the edge blocks, by their corners' range,
-        that get the ranking pass (Fig. 9 (b) before any slice); the others
-        get those pixels in their slice (not in the paper; 1 = all, the
-        default: at 0.5 the tune half's rel L1 at 4 % falls to 0.70 of
-        ``dcm``'s, but its FLIP rises 4-13 % at 4-30 %,
-        docs/results/curve-diagnosis.md).
+        Share in ``[0.01, 1]`` of the edge blocks, the strongest by their
+        corners' range (a random share with ``order='random'``), that get the
+        ranking pass (Fig. 9 (b) before any slice); the others get those
+        pixels in their slice (not in the paper; 1 = all, the default: at 0.5
+        the tune half's rel L1 at 4 % falls to 0.70 of ``dcm``'s, but its
+        FLIP rises 3-13 % at 4-30 %, docs/results/curve-diagnosis.md).
     quads : {'full', 'cross'}
         How far a complex block's Fig. 9 (e)-(h) goes in its own round:
         ``'full'`` evaluates its quads' boundaries (its own boundary and its
