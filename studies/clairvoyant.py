@@ -2,7 +2,8 @@
 
 Run: ``python -m studies.clairvoyant [--scene office --scene museum] [--quality default]
 [--checkpoints 4,6,8] [--rounds 200] [--grid 8] [--spread 0,0.5] [--sampler dcm --sampler painter ...]
-[--json F]``.
+[--json F]``, and ``python -m studies.clairvoyant --summary F [F ...]`` for a suite's tables of issue 24's
+target from such files (:func:`probe_suite`).
 
 The clairvoyant sampler reads the reference, which no sampler may do, so it
 is a diagnostic and never registered. It starts from the corner grid of
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 import numpy as np
@@ -41,9 +43,9 @@ from bench.run.registry import make_sampler
 from bench.run.single import run_one
 from bench.run.sources import load_reference, output_image, reference_floor, scale_of, scene_source
 from dcm.tail import farthest_points
-from studies.geomean import floored_ratio
+from studies.geomean import GEOMEAN_MAX, OTHERS, WORST_MAX, floored_ratio, meets_target
 
-__all__ = ["clairvoyant_series", "main"]
+__all__ = ["clairvoyant_series", "probe_suite", "main"]
 
 _METRICS = ("rel_l1", "rel_l2", "flip")
 
@@ -143,6 +145,81 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1, sprea
     return out
 
 
+def _ratios(row, prefix, others):
+    """``{metric: ratio}`` of the ``prefix`` errors of a JSON row to the best of ``others``, with the floor rule."""
+    return {m: floored_ratio(row[prefix + m], min(row[f"{o}_{m}"] for o in others), row.get(f"floor_{m}") or 0.0)
+            for m in ("rel_l1", "flip")}
+
+
+def _suite_lines(title, ratios):
+    """Markdown lines: per checkpoint and metric, the geomean and worst scene of ``{(scene, pct): {metric: ratio}}``."""
+    pcts = sorted({p for _, p in ratios})
+    n_scenes = len({s for s, _ in ratios})
+    lines = [f"{title} ({n_scenes} scene{'s' if n_scenes > 1 else ''})", "",
+             "| | " + " | ".join(f"{p:g}%" for p in pcts) + " |", "|---|" + "---|" * len(pcts)]
+    met = {p: [] for p in pcts}
+    for m in ("rel_l1", "flip"):
+        geos, worst = [], []
+        for p in pcts:
+            vals = {s: r[m] for (s, q), r in ratios.items() if q == p and r[m] > 0}
+            g = math.exp(sum(math.log(v) for v in vals.values()) / len(vals))
+            w = max(vals, key=vals.get)
+            geos.append(f"{g:.2f}")
+            worst.append(f"{vals[w]:.2f} ({w})")
+            if meets_target(g, vals[w]):
+                met[p].append(m)
+        lines.append(f"| {m}, geomean | " + " | ".join(geos) + " |")
+        lines.append(f"| {m}, worst | " + " | ".join(worst) + " |")
+    lines.append("| target met | " + " | ".join(" + ".join(met[p]) or "no" for p in pcts) + " |")
+    n = sum(len(v) for v in met.values())
+    return lines + ["", f"target met (geomean <= {GEOMEAN_MAX:g} and worst <= {WORST_MAX:g}) in {n} of "
+                        f"{2 * len(pcts)} checkpoint-metric cells", ""]
+
+
+def probe_suite(rows, *, others=OTHERS):
+    """Markdown lines: a suite's standing of the probe against the best of ``others``, as issue 24 counts it.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of ``--json`` files, of one or more scenes and spreads; a later
+        row of the same scene, spread and checkpoint replaces an earlier one.
+        Each must hold the errors of every sampler of ``others``.
+    others : sequence of str, keyword-only
+        The peers; the ratio is to the best of them, with the noise-floor rule.
+
+    Returns
+    -------
+    lines : list of str
+        One table per spread, over the scenes probed at it; one with the
+        spread chosen per scene and checkpoint with the answer known (the
+        one whose larger ratio is the smaller), which no placement rule
+        could choose; and one for ``dcm`` when it was scored beside the probe.
+    """
+    probe, dcm = {}, {}
+    for r in rows:
+        miss = [o for o in others if f"{o}_rel_l1" not in r]
+        if miss:
+            raise ValueError(f"{r['scene']}: the rows have no errors of {miss}; run the probe with --sampler for each")
+        key = (r["scene"], float(r["evaluated_pct"]))
+        probe[(float(r["spread"]),) + key] = _ratios(r, "", others)
+        if "dcm_rel_l1" in r:
+            dcm[key] = _ratios(r, "dcm_", others)
+    if not probe:
+        raise ValueError("no probe rows to summarize")
+    lines = []
+    for sp in sorted({k[0] for k in probe}):
+        lines += _suite_lines(f"clairvoyant, spread {sp:g}", {k[1:]: v for k, v in probe.items() if k[0] == sp})
+    best = {}
+    for (_, s, p), v in probe.items():
+        if (s, p) not in best or max(v.values()) < max(best[s, p].values()):
+            best[s, p] = v
+    lines += _suite_lines("clairvoyant, the best spread of each scene and checkpoint", best)
+    if dcm:
+        lines += _suite_lines("dcm, scored beside it", dcm)
+    return lines
+
+
 def _sampler_series(ref, checkpoints, spec, *, scale, label):
     """The runner's own scoring of ``spec`` (seed 0) at ``checkpoints``: one dict of metrics each."""
     rows = run_one(ref, spec, 0, checkpoints, scene=label, scale=scale)
@@ -166,7 +243,23 @@ def main(argv=None):
     ap.add_argument("--best-of", help="comma-separated named samplers that the last column compares the probe with "
                                       "(default: all of them)")
     ap.add_argument("--json", help="also write the rows to this JSON file (rewritten after each scene)")
+    ap.add_argument("--summary", nargs="+", metavar="JSON",
+                    help="probe nothing: print the suite tables of issue 24's target from these --json files "
+                         "(they need painter, adaptive, stratified and random scored beside the probe)")
     args = ap.parse_args(argv)
+    if args.summary:
+        rows = []
+        for path in args.summary:
+            try:
+                with open(path, encoding="utf-8") as f:
+                    rows += json.load(f)
+            except (OSError, ValueError) as e:
+                ap.error(f"--summary: {path}: {e}")
+        try:
+            print("\n".join(probe_suite(rows)))
+        except (KeyError, ValueError) as e:
+            ap.error(f"--summary: {e}")
+        return 0
     try:
         pts = parse_checkpoints(args.checkpoints)
     except ValueError as e:

@@ -37,6 +37,11 @@ METRICS = ("rel_l1", "flip")
 GEOMEAN_MAX, WORST_MAX = 1.0, 1.25
 
 
+def meets_target(geomean, worst):
+    """Issue 24's target on one checkpoint and metric, judged on the cells as printed (two decimals)."""
+    return round(geomean, 2) <= GEOMEAN_MAX and round(worst, 2) <= WORST_MAX
+
+
 def split_scenes(half, path=SPLIT):
     """Scene names (file stems for EXR paths) of ``half`` ('tune' or 'confirm') of the split."""
     with open(path, "rb") as fh:
@@ -119,7 +124,7 @@ def curve(run_dirs, checkpoints, *, target="dcm", others=OTHERS, scenes=None):
                 w = max(mine, key=lambda r: r[5]) if mine else None
                 worst.append(f"{w[5]:.2f} ({w[0]})" if w else "")
                 # issue 24's target, on the rounded cells as printed (an all-exact metric has no geomean: met)
-                if mine and float(cell or 0) <= GEOMEAN_MAX and round(w[5], 2) <= WORST_MAX:
+                if mine and meets_target(float(cell or 0), w[5]):
                     met[c].append(metric)
             lines.append(f"| {metric}, geomean | " + " | ".join(geos) + " |")
             lines.append(f"| {metric}, worst | " + " | ".join(worst) + " |")

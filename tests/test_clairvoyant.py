@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from studies.clairvoyant import clairvoyant_series, main
+from studies.clairvoyant import clairvoyant_series, main, probe_suite
 from bench.run.registry import sampler_names
 from oracle.io.exr import write_reference
 from oracle.reconstruct import linear_fill
@@ -166,3 +166,79 @@ def test_main_prints_one_table_per_spread(tiny_exr, capsys):
     with pytest.raises(SystemExit):
         main(["--scene", str(path), "--sampler", "random", "--best-of", "adaptive"])
     assert "--best-of" in capsys.readouterr().err
+
+
+def _row(scene, spread, pct, probe, peers, dcm=None, floor=None):
+    """A --json row: the probe's (rel L1, FLIP), each peer's, and dcm's when given."""
+    row = {"scene": scene, "spread": spread, "evaluated_pct": pct, "rel_l1": probe[0], "flip": probe[1]}
+    for name, (l1, fl) in peers.items():
+        row.update({f"{name}_rel_l1": l1, f"{name}_flip": fl})
+    if dcm is not None:
+        row.update({"dcm_rel_l1": dcm[0], "dcm_flip": dcm[1]})
+    row.update({"floor_rel_l1": floor, "floor_flip": floor})
+    return row
+
+
+PEERS = {"painter": (0.10, 0.20), "adaptive": (0.20, 0.10), "stratified": (0.30, 0.30), "random": (0.40, 0.40)}
+
+
+def _table(lines, title):
+    """``{row label: [cells]}`` of the table under ``title``, and the count line after it."""
+    i = next(k for k, line in enumerate(lines) if line.startswith(title))
+    rows, k = {}, i + 4
+    while lines[k].startswith("| "):
+        cells = [c.strip() for c in lines[k].strip("|").split("|")]
+        rows[cells[0]] = cells[1:]
+        k += 1
+    return rows, lines[k + 1]
+
+
+def test_probe_suite_counts_the_target_per_spread_and_with_hindsight():
+    # ratios to the best peer (painter in rel L1 at 0.10, adaptive in FLIP at 0.10) are the probe's errors x 10
+    rows = [_row("A", 0.25, 6, (0.08, 0.14), PEERS, dcm=(0.15, 0.15)), _row("B", 0.25, 6, (0.05, 0.08), PEERS),
+            _row("A", 0.5, 6, (0.11, 0.09), PEERS), _row("B", 0.5, 6, (0.10, 0.07), PEERS),
+            _row("A", 0.25, 10, (0.02, 0.03), PEERS), _row("B", 0.25, 10, (0.02, 0.03), PEERS)]
+    lines = probe_suite(rows)
+    quarter, count = _table(lines, "clairvoyant, spread 0.25 (2 scenes)")
+    # geomean rel L1 at 6%: sqrt(0.8 * 0.5); the worst FLIP is A's 1.4, over the 1.25 bound
+    assert quarter["rel_l1, geomean"] == [f"{(0.8 * 0.5) ** 0.5:.2f}", "0.20"]
+    assert quarter["flip, worst"][0] == "1.40 (A)"
+    assert quarter["target met"] == ["rel_l1", "rel_l1 + flip"]
+    assert count.endswith("in 3 of 4 checkpoint-metric cells")
+    half, count = _table(lines, "clairvoyant, spread 0.5 (2 scenes)")
+    assert half["target met"] == ["flip"] and count.endswith("in 1 of 2 checkpoint-metric cells")
+    # with the answer known, A takes spread 0.5 (larger ratio 1.1 < 1.4) and B spread 0.25 (0.8 < 1.0)
+    best, count = _table(lines, "clairvoyant, the best spread of each scene and checkpoint (2 scenes)")
+    assert best["rel_l1, worst"][0] == "1.10 (A)" and best["flip, worst"][0] == "0.90 (A)"
+    assert best["rel_l1, geomean"][0] == f"{(1.1 * 0.5) ** 0.5:.2f}" and best["target met"][0] == "rel_l1 + flip"
+    dcm, count = _table(lines, "dcm, scored beside it (1 scene)")
+    assert dcm["rel_l1, geomean"] == ["1.50"] and dcm["target met"] == ["no"]
+
+
+def test_probe_suite_floor_rule_later_rows_and_bad_rows():
+    # both errors under the floor: a tie (1.00), not 0.01 / 0.02
+    lines = probe_suite([_row("A", 0.0, 6, (0.01, 0.01), {k: (0.02, 0.02) for k in PEERS}, floor=0.05)])
+    assert [x for x in lines if x.startswith("| rel_l1, geomean")] == ["| rel_l1, geomean | 1.00 |"] * 2
+    # a later row of the same scene, spread and checkpoint replaces the earlier one
+    rows = [_row("A", 0.0, 6, (0.5, 0.5), PEERS), _row("A", 0.0, 6, (0.05, 0.05), PEERS)]
+    assert "| rel_l1, geomean | 0.50 |" in probe_suite(rows)
+    with pytest.raises(ValueError, match="random"):
+        probe_suite([_row("A", 0.0, 6, (0.1, 0.1), {k: v for k, v in PEERS.items() if k != "random"})])
+    with pytest.raises(ValueError, match="no probe rows"):
+        probe_suite([])
+
+
+def test_main_summary_reads_json_files(tmp_path, capsys):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps([_row("A", 0.5, 6, (0.05, 0.05), PEERS)]))
+    b.write_text(json.dumps([_row("B", 0.5, 6, (0.2, 0.2), PEERS)]))
+    assert main(["--summary", str(a), str(b)]) == 0
+    text = capsys.readouterr().out
+    assert "clairvoyant, spread 0.5 (2 scenes)" in text and "| flip, worst | 2.00 (B) |" in text
+    with pytest.raises(SystemExit):
+        main(["--summary", str(tmp_path / "missing.json")])
+    assert "--summary" in capsys.readouterr().err
+    b.write_text(json.dumps([{"scene": "B", "spread": 0.5, "evaluated_pct": 6, "rel_l1": 0.1, "flip": 0.1}]))
+    with pytest.raises(SystemExit):
+        main(["--summary", str(b)])
+    assert "painter" in capsys.readouterr().err
