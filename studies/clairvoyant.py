@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 import numpy as np
@@ -43,7 +42,7 @@ from bench.run.registry import make_sampler
 from bench.run.single import run_one
 from bench.run.sources import load_reference, output_image, reference_floor, scale_of, scene_source
 from dcm.tail import farthest_points
-from studies.geomean import GEOMEAN_MAX, OTHERS, WORST_MAX, floored_ratio, meets_target
+from studies.geomean import OTHERS, floored_ratio, target_lines
 
 __all__ = ["clairvoyant_series", "probe_suite", "main"]
 
@@ -151,31 +150,6 @@ def _ratios(row, prefix, others):
             for m in ("rel_l1", "flip")}
 
 
-def _suite_lines(title, ratios):
-    """Markdown lines: per checkpoint and metric, the geomean and worst scene of ``{(scene, pct): {metric: ratio}}``."""
-    pcts = sorted({p for _, p in ratios})
-    n_scenes = len({s for s, _ in ratios})
-    lines = [f"{title} ({n_scenes} scene{'s' if n_scenes > 1 else ''})", "",
-             "| | " + " | ".join(f"{p:g}%" for p in pcts) + " |", "|---|" + "---|" * len(pcts)]
-    met = {p: [] for p in pcts}
-    for m in ("rel_l1", "flip"):
-        geos, worst = [], []
-        for p in pcts:
-            vals = {s: r[m] for (s, q), r in ratios.items() if q == p and r[m] > 0}
-            g = math.exp(sum(math.log(v) for v in vals.values()) / len(vals))
-            w = max(vals, key=vals.get)
-            geos.append(f"{g:.2f}")
-            worst.append(f"{vals[w]:.2f} ({w})")
-            if meets_target(g, vals[w]):
-                met[p].append(m)
-        lines.append(f"| {m}, geomean | " + " | ".join(geos) + " |")
-        lines.append(f"| {m}, worst | " + " | ".join(worst) + " |")
-    lines.append("| target met | " + " | ".join(" + ".join(met[p]) or "no" for p in pcts) + " |")
-    n = sum(len(v) for v in met.values())
-    return lines + ["", f"target met (geomean <= {GEOMEAN_MAX:g} and worst <= {WORST_MAX:g}) in {n} of "
-                        f"{2 * len(pcts)} checkpoint-metric cells", ""]
-
-
 def probe_suite(rows, *, others=OTHERS):
     """Markdown lines: a suite's standing of the probe against the best of ``others``, as issue 24 counts it.
 
@@ -209,14 +183,14 @@ def probe_suite(rows, *, others=OTHERS):
         raise ValueError("no probe rows to summarize")
     lines = []
     for sp in sorted({k[0] for k in probe}):
-        lines += _suite_lines(f"clairvoyant, spread {sp:g}", {k[1:]: v for k, v in probe.items() if k[0] == sp})
+        lines += target_lines(f"clairvoyant, spread {sp:g}", {k[1:]: v for k, v in probe.items() if k[0] == sp})
     best = {}
     for (_, s, p), v in probe.items():
         if (s, p) not in best or max(v.values()) < max(best[s, p].values()):
             best[s, p] = v
-    lines += _suite_lines("clairvoyant, the best spread of each scene and checkpoint", best)
+    lines += target_lines("clairvoyant, the best spread of each scene and checkpoint", best)
     if dcm:
-        lines += _suite_lines("dcm, scored beside it", dcm)
+        lines += target_lines("dcm, scored beside it", dcm)
     return lines
 
 

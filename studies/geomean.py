@@ -136,6 +136,41 @@ def curve(run_dirs, checkpoints, *, target="dcm", others=OTHERS, scenes=None):
     return lines
 
 
+def target_lines(title, ratios):
+    """Markdown lines under ``title``: the geomean and worst scene of ``{(scene, pct): {metric: ratio}}``, and the target.
+
+    As :func:`curve` prints them for a run, for ratios that a study computed
+    itself (``studies.clairvoyant --summary``, ``studies.coverage_after``);
+    ratios of 0 (exact where the best other is not) are left out of the geomean.
+    """
+    pcts = sorted({p for _, p in ratios})
+    n_scenes = len({s for s, _ in ratios})
+    lines = [f"{title} ({n_scenes} scene{'s' if n_scenes > 1 else ''})", "",
+             "| | " + " | ".join(f"{p:g}%" for p in pcts) + " |", "|---|" + "---|" * len(pcts)]
+    met = {p: [] for p in pcts}
+    for m in METRICS:
+        geos, worst = [], []
+        for p in pcts:
+            vals = {s: r[m] for (s, q), r in ratios.items() if q == p and r[m] > 0}
+            if not vals:  # exact on every scene: no geomean, and met
+                geos.append("")
+                worst.append("")
+                met[p].append(m)
+                continue
+            g = math.exp(sum(math.log(v) for v in vals.values()) / len(vals))
+            w = max(vals, key=vals.get)
+            geos.append(f"{g:.2f}")
+            worst.append(f"{vals[w]:.2f} ({w})")
+            if meets_target(g, vals[w]):
+                met[p].append(m)
+        lines.append(f"| {m}, geomean | " + " | ".join(geos) + " |")
+        lines.append(f"| {m}, worst | " + " | ".join(worst) + " |")
+    lines.append("| target met | " + " | ".join(" + ".join(met[p]) or "no" for p in pcts) + " |")
+    n = sum(len(v) for v in met.values())
+    return lines + ["", f"target met (geomean <= {GEOMEAN_MAX:g} and worst <= {WORST_MAX:g}) in {n} of "
+                        f"{len(METRICS) * len(pcts)} checkpoint-metric cells", ""]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m studies.geomean", description=__doc__.split("\n")[0])
     ap.add_argument("runs", nargs="+", metavar="RUN_DIR")

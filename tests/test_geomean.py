@@ -69,3 +69,15 @@ def test_curve_says_where_the_target_holds(tmp_path):
     near = {"a": VALUES["a"], "c": {"dcm": (0.13, 0.13), "painter": (0.10, 0.10)}}
     lines = geomean.curve([write_run(tmp_path / "near", near, FLOORS)], [6.0], others=("painter",))
     assert "| rel_l1, worst | 1.30 (c) |" in lines and "| target met | no |" in lines
+
+
+def test_target_lines_counts_cells_and_exact_scenes():
+    ratios = {("A", 6.0): {"rel_l1": 0.9, "flip": 1.3}, ("B", 6.0): {"rel_l1": 1.0, "flip": 0.7},
+              ("A", 10.0): {"rel_l1": 0.0, "flip": 1.0}, ("B", 10.0): {"rel_l1": 0.0, "flip": 1.01}}
+    lines = geomean.target_lines("t", ratios)
+    assert lines[0] == "t (2 scenes)"
+    assert "| rel_l1, geomean | 0.95 |  |" in lines  # at 10% both exact: no geomean, and met
+    assert "| flip, worst | 1.30 (A) | 1.01 (B) |" in lines
+    # FLIP at 6%: geomean 0.95 but A over 1.25; at 10%: geomean 1.005, printed 1.00, so met
+    assert "| target met | rel_l1 | rel_l1 + flip |" in lines
+    assert lines[-2].endswith("in 3 of 4 checkpoint-metric cells")
