@@ -109,57 +109,44 @@ def curve(run_dirs, checkpoints, *, target="dcm", others=OTHERS, scenes=None):
     """Markdown lines: geomean and worst scene per checkpoint and metric, as measured and with the noise floor."""
     lines = []
     for use_floor in (False, True):
-        lines += ["with the noise-floor rule" if use_floor else "as measured", "",
-                  "| | " + " | ".join(f"{c:g}%" for c in checkpoints) + " |", "|---|" + "---|" * len(checkpoints)]
-        met = {c: [] for c in checkpoints}
-        for metric in METRICS:
-            geos, worst = [], []
-            for c in checkpoints:
-                rows, geo = table(run_dirs, target=target, others=others, checkpoint=c, scenes=scenes,
-                                  use_floor=use_floor)
-                mine = [r for r in rows if r[1] == metric]
-                exact = sum(1 for r in mine if r[5] == 0)
-                cell = f"{geo[metric]:.2f}" if metric in geo else ""
-                geos.append(f"{cell} (+{exact} exact)" if exact else cell)
-                w = max(mine, key=lambda r: r[5]) if mine else None
-                worst.append(f"{w[5]:.2f} ({w[0]})" if w else "")
-                # issue 24's target, on the rounded cells as printed (an all-exact metric has no geomean: met)
-                if mine and meets_target(float(cell or 0), w[5]):
-                    met[c].append(metric)
-            lines.append(f"| {metric}, geomean | " + " | ".join(geos) + " |")
-            lines.append(f"| {metric}, worst | " + " | ".join(worst) + " |")
-        cells = [" + ".join(met[c]) if met[c] else "no" for c in checkpoints]
-        lines.append("| target met | " + " | ".join(cells) + " |")
-        n = sum(len(v) for v in met.values())
-        lines += ["", f"target met (geomean <= {GEOMEAN_MAX:g} and worst <= {WORST_MAX:g}) in {n} of "
-                      f"{len(METRICS) * len(checkpoints)} checkpoint-metric cells", ""]
+        ratios = defaultdict(dict)
+        for c in checkpoints:
+            rows, _ = table(run_dirs, target=target, others=others, checkpoint=c, scenes=scenes, use_floor=use_floor)
+            for s, metric, *_, ratio, _f in rows:
+                ratios[s, c][metric] = ratio
+        lines += target_lines("with the noise-floor rule" if use_floor else "as measured", ratios, pcts=checkpoints)
     return lines
 
 
-def target_lines(title, ratios):
+def target_lines(title, ratios, *, pcts=None):
     """Markdown lines under ``title``: the geomean and worst scene of ``{(scene, pct): {metric: ratio}}``, and the target.
 
-    As :func:`curve` prints them for a run, for ratios that a study computed
-    itself (``studies.clairvoyant --summary``, ``studies.coverage_after``);
-    ratios of 0 (exact where the best other is not) are left out of the geomean.
+    The table of :func:`curve`, also for ratios that a study computed itself
+    (``studies.clairvoyant --summary``, ``studies.coverage_after``). Ratios of
+    0 (exact where the best other is not) are left out of the geomean and
+    counted beside it; a metric exact on every scene has no geomean, and
+    meets the target. ``pcts`` (default: those of ``ratios``) are the columns.
     """
-    pcts = sorted({p for _, p in ratios})
+    pcts = sorted({p for _, p in ratios}) if pcts is None else list(pcts)
     n_scenes = len({s for s, _ in ratios})
-    lines = [f"{title} ({n_scenes} scene{'s' if n_scenes > 1 else ''})", "",
+    lines = [f"{title} ({n_scenes} scene{'s' if n_scenes != 1 else ''})", "",
              "| | " + " | ".join(f"{p:g}%" for p in pcts) + " |", "|---|" + "---|" * len(pcts)]
     met = {p: [] for p in pcts}
     for m in METRICS:
         geos, worst = [], []
         for p in pcts:
-            vals = {s: r[m] for (s, q), r in ratios.items() if q == p and r[m] > 0}
-            if not vals:  # exact on every scene: no geomean, and met
+            mine = {s: r[m] for (s, q), r in ratios.items() if q == p and m in r}
+            vals = {s: v for s, v in mine.items() if v > 0}
+            if not vals:
                 geos.append("")
                 worst.append("")
-                met[p].append(m)
+                if mine:  # exact on every scene
+                    met[p].append(m)
                 continue
             g = math.exp(sum(math.log(v) for v in vals.values()) / len(vals))
             w = max(vals, key=vals.get)
-            geos.append(f"{g:.2f}")
+            exact = len(mine) - len(vals)
+            geos.append(f"{g:.2f} (+{exact} exact)" if exact else f"{g:.2f}")
             worst.append(f"{vals[w]:.2f} ({w})")
             if meets_target(g, vals[w]):
                 met[p].append(m)
