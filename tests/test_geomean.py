@@ -81,3 +81,13 @@ def test_target_lines_counts_cells_and_exact_scenes():
     # FLIP at 6%: geomean 0.95 but A over 1.25; at 10%: geomean 1.005, printed 1.00, so met
     assert "| target met | rel_l1 | rel_l1 + flip |" in lines
     assert lines[-2].endswith("in 3 of 4 checkpoint-metric cells")
+
+
+def test_target_lines_a_metric_without_rows_is_not_met():
+    # rel L1 exact on both scenes (met, no geomean); FLIP never measured (not met), over a given column
+    ratios = {("A", 6.0): {"rel_l1": 0.0, "flip": 0.8}, ("B", 6.0): {"rel_l1": 0.0}}
+    lines = geomean.target_lines("t", ratios, pcts=[6.0, 8.0])
+    assert "| rel_l1, geomean |  |  |" in lines and "| flip, geomean | 0.80 |  |" in lines
+    assert "| target met | rel_l1 + flip | no |" in lines
+    partly = geomean.target_lines("t", {("A", 6.0): {"rel_l1": 0.0}, ("B", 6.0): {"rel_l1": 0.5}})
+    assert "| rel_l1, geomean | 0.50 (+1 exact) |" in partly
