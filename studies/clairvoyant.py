@@ -42,7 +42,7 @@ from bench.run.registry import make_sampler
 from bench.run.single import run_one
 from bench.run.sources import load_reference, output_image, reference_floor, scale_of, scene_source
 from dcm.tail import farthest_points
-from studies.geomean import OTHERS, floored_ratio, target_lines
+from studies.geomean import METRICS, OTHERS, floored_ratio, target_lines
 
 __all__ = ["clairvoyant_series", "probe_suite", "main"]
 
@@ -147,7 +147,7 @@ def clairvoyant_series(image, checkpoints, *, rounds=200, grid=8, scale=1, sprea
 def _ratios(row, prefix, others):
     """``{metric: ratio}`` of the ``prefix`` errors of a JSON row to the best of ``others``, with the floor rule."""
     return {m: floored_ratio(row[prefix + m], min(row[f"{o}_{m}"] for o in others), row.get(f"floor_{m}") or 0.0)
-            for m in ("rel_l1", "flip")}
+            for m in METRICS}
 
 
 def probe_suite(rows, *, others=OTHERS):
