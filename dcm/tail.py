@@ -115,14 +115,20 @@ def residual_image(base, values, mask, *, fill="linear", gain=False):
         Evaluated pixels hold their values; radiance is clipped at 0 where
         the interpolated residual would make it negative.
     """
+    # a relative residual, so a correction never lights a pixel the base has black
+    eps = np.float32(1e-3 * max(float(base.mean()), 1e-12)) if gain else np.float32(0.0)
+    if fill == "pullpush" and mask.size > 1:
+        # a residual reaches about 4 pixels: as good as 8 on office and Garden, and it smears less across edges.
+        # pull_push's first and last levels are fused with the residual and the correction (the same bits), so
+        # no full-size residual or correction array is made: the tail's reconstruct() at 1.5 Mpx
+        s1, w1 = _pull_residual(base, values, mask, gain, eps, np.float32(_GAIN_MAX))
+        coarse = _pull_push_from([(s1, w1)], _PULL_LEVELS - 1)
+        return _push_compose(base, values, mask, coarse, gain)
     if gain:
-        # a relative residual, so a correction never lights a pixel the base has black
-        eps = np.float32(1e-3 * max(float(base.mean()), 1e-12))
         res = _gain_residual(base, values, mask, eps, np.float32(_GAIN_MAX))
     else:
         res = values - base
     if fill == "pullpush":
-        # a residual reaches about 4 pixels: as good as 8 on office and Garden, and it smears less across edges
         corr = pull_push(res, mask, levels=_PULL_LEVELS)
     else:
         rows, cols = np.nonzero(mask)
@@ -327,27 +333,104 @@ def _push(s, w, coarse):
     h, wd, C = s.shape
     hc, wc = coarse.shape[0], coarse.shape[1]
     out = np.empty((h, wd, C), np.float32)
+    # fine pixel c sits at coarse coordinate (c - 0.5) / 2 (coarse pixel i covers fine 2i, 2i + 1); the
+    # columns' taps and weights are the same on every row, so they are found once
+    c0s = np.empty(wd, np.int64)
+    c1s = np.empty(wd, np.int64)
+    fxs = np.empty(wd, np.float64)
+    for c in range(wd):
+        x = min(max((c - 0.5) / 2.0, 0.0), wc - 1.0)
+        c0s[c] = int(x)
+        c1s[c] = min(c0s[c] + 1, wc - 1)
+        fxs[c] = x - c0s[c]
     for r in range(h):
-        # fine pixel r sits at coarse coordinate (r - 0.5) / 2 (coarse pixel i covers fine 2i, 2i + 1)
         y = min(max((r - 0.5) / 2.0, 0.0), hc - 1.0)
         r0 = int(y)
         r1 = min(r0 + 1, hc - 1)
         fy = y - r0
         for c in range(wd):
-            x = min(max((c - 0.5) / 2.0, 0.0), wc - 1.0)
-            c0 = int(x)
-            c1 = min(c0 + 1, wc - 1)
-            fx = x - c0
             wt = w[r, c]
             if wt >= 1:
                 for k in range(C):
                     out[r, c, k] = s[r, c, k] / wt
                 continue
+            c0, c1, fx = c0s[c], c1s[c], fxs[c]
             for k in range(C):
                 up = ((1 - fy) * ((1 - fx) * coarse[r0, c0, k] + fx * coarse[r0, c1, k])
                       + fy * ((1 - fx) * coarse[r1, c0, k] + fx * coarse[r1, c1, k]))
                 own = s[r, c, k] / wt if wt > 0 else 0.0
                 out[r, c, k] = wt * own + (1 - wt) * up
+    return out
+
+
+@numba.njit(cache=True)
+def _pull_residual(base, values, mask, gain, eps, gmax):
+    """:func:`_pull` of the residual of ``values`` against ``base`` at ``mask``, the residual made on the fly.
+
+    The residual is that of :func:`_gain_residual` with ``gain``, else ``values - base``; the sums are
+    added in :func:`_pull`'s order, so the level is the same to the bit.
+    """
+    h, wd, C = base.shape
+    h2, w2 = (h + 1) // 2, (wd + 1) // 2
+    s2 = np.zeros((h2, w2, C), np.float32)
+    w2a = np.zeros((h2, w2), np.float32)
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    for rr in range(h2):
+        for r in range(2 * rr, min(2 * rr + 2, h)):
+            for c in range(wd):
+                if mask[r, c]:
+                    w2a[rr, c // 2] += one
+                    for k in range(C):
+                        b = base[r, c, k]
+                        if gain:
+                            v = min(max(values[r, c, k] / b - one, -one), gmax) if b > eps else zero
+                        else:
+                            v = values[r, c, k] - b
+                        s2[rr, c // 2, k] += v
+        for c in range(w2):
+            wt = w2a[rr, c]
+            if wt > 1:
+                for k in range(C):
+                    s2[rr, c, k] /= wt
+                w2a[rr, c] = 1.0
+    return s2, w2a
+
+
+@numba.njit(cache=True)
+def _push_compose(base, values, mask, coarse, gain):
+    """:func:`_push` to the full size fused with :func:`_compose`: the evaluated pixels' values, elsewhere the
+    base corrected by the bilinear ``coarse`` residual, the same to the bit."""
+    h, wd, C = base.shape
+    hc, wc = coarse.shape[0], coarse.shape[1]
+    out = np.empty((h, wd, C), np.float32)
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    c0s = np.empty(wd, np.int64)
+    c1s = np.empty(wd, np.int64)
+    fxs = np.empty(wd, np.float64)
+    for c in range(wd):
+        x = min(max((c - 0.5) / 2.0, 0.0), wc - 1.0)
+        c0s[c] = int(x)
+        c1s[c] = min(c0s[c] + 1, wc - 1)
+        fxs[c] = x - c0s[c]
+    for r in range(h):
+        y = min(max((r - 0.5) / 2.0, 0.0), hc - 1.0)
+        r0 = int(y)
+        r1 = min(r0 + 1, hc - 1)
+        fy = y - r0
+        for c in range(wd):
+            if mask[r, c]:
+                for k in range(C):
+                    out[r, c, k] = values[r, c, k]
+                continue
+            c0, c1, fx = c0s[c], c1s[c], fxs[c]
+            for k in range(C):
+                up = ((1 - fy) * ((1 - fx) * coarse[r0, c0, k] + fx * coarse[r0, c1, k])
+                      + fy * ((1 - fx) * coarse[r1, c0, k] + fx * coarse[r1, c1, k]))
+                corr = np.float32(0.0 + up)  # _push's blend at weight 0
+                v = base[r, c, k] * (one + corr) if gain else base[r, c, k] + corr
+                out[r, c, k] = v if v >= zero else zero
     return out
 
 
@@ -373,7 +456,15 @@ def pull_push(values, mask, *, levels=None):
     """
     w = mask.astype(np.float32)
     s = np.ascontiguousarray(values, np.float32)  # the kernels read it only where w > 0
-    pyr = [(s, w)]
+    return _pull_push_from([(s, w)], levels)
+
+
+def _pull_push_from(pyr, levels):
+    """Pull from the last level of ``pyr`` (a list of (sums, weights), finest first) and push back to the first.
+
+    ``levels`` counts the pulls after the first level of ``pyr``; None goes to one pixel.
+    """
+    s, w = pyr[-1]
     while (s.shape[0] > 1 or s.shape[1] > 1) and (levels is None or len(pyr) <= levels):
         s, w = _pull(s, w)
         pyr.append((s, w))

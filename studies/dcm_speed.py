@@ -1,6 +1,7 @@
 """DCM bookkeeping speed at the paper's work-image size, beside Mitsuba's time for the same pixels.
 
-Run: ``python -m studies.dcm_speed [--rows 1026 --cols 1536] [--spp N] [--spp-measure 4] [--scene office] [--no-render]``.
+Run: ``python -m studies.dcm_speed [--rows 1026 --cols 1536] [--spp N] [--spp-measure 4] [--scene office]
+[--sampler 'dcm[tail=6]'] [--no-render]``.
 Reports the DCM time from 0 % to the end of the 4x4 blocks (sampler time
 minus the oracle's own time), one ``reconstruct()``, and the render time of
 the same number of evaluated pixels at the reference spp, and their ratios.
@@ -14,8 +15,9 @@ import time
 
 import numpy as np
 
+from bench.run.registry import parse_spec
 from dcm import DCMSampler
-from oracle import PixelOracle, Reference
+from oracle import PixelOracle, Reference, SamplerError
 from oracle.rendering.live import scene_parts, trace_pixels
 from oracle.rendering.scenes import resolve_quality
 
@@ -173,7 +175,14 @@ def main(argv=None):
     ap.add_argument("--spp-measure", type=int, default=4, help="spp actually rendered; scaled linearly to --spp")
     ap.add_argument("--scene", default="office")
     ap.add_argument("--no-render", action="store_true", help="skip the Mitsuba measurement")
+    ap.add_argument("--sampler", default="dcm", help="a spelling of dcm with its options, e.g. 'dcm[tail=6]'")
     args = ap.parse_args(argv)
+    try:
+        spec = parse_spec(args.sampler)
+    except SamplerError as e:
+        ap.error(f"--sampler: {e}")
+    if spec.sampler != "dcm" or len(spec.parts()) > 1:
+        ap.error(f"--sampler: {spec} is not dcm with options (no other sampler, reconstructor or denoiser)")
     shape = (args.rows, args.cols)
     _warm_up()
     ref = scene_like(shape, seed=0)
@@ -182,10 +191,10 @@ def main(argv=None):
     except OSError:
         load = "unknown"
     print(f"load average at start: {load} on {os.cpu_count()} cores (wall times grow with the load)")
-    s, book, recs, cpu, rec_cpu = time_dcm(ref)
+    s, book, recs, cpu, rec_cpu = time_dcm(ref, **dict(spec.params))
     rec = min(recs)
     n = s.oracle.n_evaluated
-    print(f"work image {shape[0]}x{shape[1]} (synthetic scene_like); marks: {s.stage_marks}")
+    print(f"sampler {spec}; work image {shape[0]}x{shape[1]} (synthetic scene_like); marks: {s.stage_marks}")
     print(f"DCM bookkeeping 0% -> end of 4x4 blocks (best of 3): {book * 1e3:.1f} ms for {n} px "
           f"({100 * n / ref.radiance[..., 0].size:.2f}%)")
     print(f"one reconstruct(): best {rec * 1e3:.1f} ms, all {', '.join(f'{r * 1e3:.1f}' for r in recs)} ms   "

@@ -46,6 +46,30 @@ def test_residual_image_keeps_evaluated_pixels_and_no_negative_radiance():
     assert out[4, 4, 0] == 1.0 and 0 < out[3, 3, 0] < 1.0
 
 
+@pytest.mark.parametrize("shape", [(1026, 37), (17, 23), (1, 9), (9, 1), (1, 1), (2, 2)])
+@pytest.mark.parametrize("gain", [True, False])
+def test_residual_image_pull_push_is_the_unfused_fill_to_the_bit(shape, gain):
+    # residual_image fuses pull_push's first and last levels with the residual and the correction; the result
+    # must be the one of the residual image, pull_push and the composition done apart
+    from dcm.tail import _GAIN_MAX, _PULL_LEVELS, _compose, _gain_residual
+
+    rng = np.random.default_rng(3)
+    base = rng.random(shape + (3,)).astype(np.float32)
+    base[rng.random(shape) < 0.1] = 0.0  # black pixels: the relative residual is 0 there
+    vals = (rng.random(shape + (3,)) * 2.0 - 0.2).astype(np.float32)
+    mask = rng.random(shape) < 0.15
+    mask.flat[0] = True
+    if gain:
+        eps = np.float32(1e-3 * max(float(base.mean()), 1e-12))
+        res = _gain_residual(base, vals, mask, eps, np.float32(_GAIN_MAX))
+    else:
+        res = vals - base
+    apart = _compose(base, pull_push(res, mask, levels=_PULL_LEVELS), vals, mask, gain)
+    fused = residual_image(base, vals, mask, fill="pullpush", gain=gain)
+    assert fused.dtype == np.float32
+    assert fused.tobytes() == apart.tobytes()
+
+
 def test_tile_range_of_a_step():
     luma = np.zeros((16, 16))
     luma[:, 12:] = 5.0
