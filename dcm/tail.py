@@ -325,6 +325,36 @@ def _pull(s, w):
 
 
 @numba.njit(cache=True)
+def _tap(i, n_coarse):
+    """The two coarse pixels under fine pixel ``i`` and the second one's weight.
+
+    Fine pixel ``i`` sits at coarse coordinate ``(i - 0.5) / 2`` (coarse pixel ``j`` covers fine ``2j`` and
+    ``2j + 1``).
+    """
+    x = min(max((i - 0.5) / 2.0, 0.0), n_coarse - 1.0)
+    i0 = int(x)
+    return i0, min(i0 + 1, n_coarse - 1), x - i0
+
+
+@numba.njit(cache=True)
+def _col_taps(width, n_coarse):
+    """:func:`_tap` of every column, found once since every row has the same."""
+    c0s = np.empty(width, np.int64)
+    c1s = np.empty(width, np.int64)
+    fxs = np.empty(width, np.float64)
+    for c in range(width):
+        c0s[c], c1s[c], fxs[c] = _tap(c, n_coarse)
+    return c0s, c1s, fxs
+
+
+@numba.njit(cache=True)
+def _bilinear(coarse, r0, r1, fy, c0, c1, fx, k):
+    """Channel ``k`` of ``coarse`` between its pixels (r0 or r1, c0 or c1), in float64."""
+    return ((1 - fy) * ((1 - fx) * coarse[r0, c0, k] + fx * coarse[r0, c1, k])
+            + fy * ((1 - fx) * coarse[r1, c0, k] + fx * coarse[r1, c1, k]))
+
+
+@numba.njit(cache=True)
 def _push(s, w, coarse):
     """One push level: ``s / w`` where the weight is full, blended with the bilinear coarse value elsewhere.
 
@@ -333,21 +363,9 @@ def _push(s, w, coarse):
     h, wd, C = s.shape
     hc, wc = coarse.shape[0], coarse.shape[1]
     out = np.empty((h, wd, C), np.float32)
-    # fine pixel c sits at coarse coordinate (c - 0.5) / 2 (coarse pixel i covers fine 2i, 2i + 1); the
-    # columns' taps and weights are the same on every row, so they are found once
-    c0s = np.empty(wd, np.int64)
-    c1s = np.empty(wd, np.int64)
-    fxs = np.empty(wd, np.float64)
-    for c in range(wd):
-        x = min(max((c - 0.5) / 2.0, 0.0), wc - 1.0)
-        c0s[c] = int(x)
-        c1s[c] = min(c0s[c] + 1, wc - 1)
-        fxs[c] = x - c0s[c]
+    c0s, c1s, fxs = _col_taps(wd, wc)
     for r in range(h):
-        y = min(max((r - 0.5) / 2.0, 0.0), hc - 1.0)
-        r0 = int(y)
-        r1 = min(r0 + 1, hc - 1)
-        fy = y - r0
+        r0, r1, fy = _tap(r, hc)
         for c in range(wd):
             wt = w[r, c]
             if wt >= 1:
@@ -356,8 +374,7 @@ def _push(s, w, coarse):
                 continue
             c0, c1, fx = c0s[c], c1s[c], fxs[c]
             for k in range(C):
-                up = ((1 - fy) * ((1 - fx) * coarse[r0, c0, k] + fx * coarse[r0, c1, k])
-                      + fy * ((1 - fx) * coarse[r1, c0, k] + fx * coarse[r1, c1, k]))
+                up = _bilinear(coarse, r0, r1, fy, c0, c1, fx, k)
                 own = s[r, c, k] / wt if wt > 0 else 0.0
                 out[r, c, k] = wt * own + (1 - wt) * up
     return out
@@ -406,19 +423,9 @@ def _push_compose(base, values, mask, coarse, gain):
     out = np.empty((h, wd, C), np.float32)
     one = np.float32(1.0)
     zero = np.float32(0.0)
-    c0s = np.empty(wd, np.int64)
-    c1s = np.empty(wd, np.int64)
-    fxs = np.empty(wd, np.float64)
-    for c in range(wd):
-        x = min(max((c - 0.5) / 2.0, 0.0), wc - 1.0)
-        c0s[c] = int(x)
-        c1s[c] = min(c0s[c] + 1, wc - 1)
-        fxs[c] = x - c0s[c]
+    c0s, c1s, fxs = _col_taps(wd, wc)
     for r in range(h):
-        y = min(max((r - 0.5) / 2.0, 0.0), hc - 1.0)
-        r0 = int(y)
-        r1 = min(r0 + 1, hc - 1)
-        fy = y - r0
+        r0, r1, fy = _tap(r, hc)
         for c in range(wd):
             if mask[r, c]:
                 for k in range(C):
@@ -426,8 +433,7 @@ def _push_compose(base, values, mask, coarse, gain):
                 continue
             c0, c1, fx = c0s[c], c1s[c], fxs[c]
             for k in range(C):
-                up = ((1 - fy) * ((1 - fx) * coarse[r0, c0, k] + fx * coarse[r0, c1, k])
-                      + fy * ((1 - fx) * coarse[r1, c0, k] + fx * coarse[r1, c1, k]))
+                up = _bilinear(coarse, r0, r1, fy, c0, c1, fx, k)
                 corr = np.float32(0.0 + up)  # _push's blend at weight 0
                 v = base[r, c, k] * (one + corr) if gain else base[r, c, k] + corr
                 out[r, c, k] = v if v >= zero else zero
