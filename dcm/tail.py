@@ -298,6 +298,17 @@ class Tail:
 
 
 @numba.njit(cache=True)
+def _clamp_row(s2, w2a, rr):
+    """Row ``rr`` of a pulled level: a sum whose weight is over 1 becomes a mean of weight 1 (Gortler et al.)."""
+    for c in range(s2.shape[1]):
+        wt = w2a[rr, c]
+        if wt > 1:
+            for k in range(s2.shape[2]):
+                s2[rr, c, k] /= wt
+            w2a[rr, c] = 1.0
+
+
+@numba.njit(cache=True)
 def _pull(s, w):
     """One pull level: 2x2 sums of ``s`` (h, w, C) and of ``w`` (h, w); weights clamped at 1 (Gortler et al.).
 
@@ -315,12 +326,7 @@ def _pull(s, w):
                     w2a[rr, c // 2] += wt
                     for k in range(C):
                         s2[rr, c // 2, k] += s[r, c, k]
-        for c in range(w2):
-            wt = w2a[rr, c]
-            if wt > 1:
-                for k in range(C):
-                    s2[rr, c, k] /= wt
-                w2a[rr, c] = 1.0
+        _clamp_row(s2, w2a, rr)
     return s2, w2a
 
 
@@ -405,12 +411,7 @@ def _pull_residual(base, values, mask, gain, eps, gmax):
                         else:
                             v = values[r, c, k] - b
                         s2[rr, c // 2, k] += v
-        for c in range(w2):
-            wt = w2a[rr, c]
-            if wt > 1:
-                for k in range(C):
-                    s2[rr, c, k] /= wt
-                w2a[rr, c] = 1.0
+        _clamp_row(s2, w2a, rr)
     return s2, w2a
 
 
