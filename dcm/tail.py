@@ -120,7 +120,7 @@ def residual_image(base, values, mask, *, fill="linear", gain=False):
     if fill == "pullpush" and mask.size > 1:
         # a residual reaches about 4 pixels: as good as 8 on office and Garden, and it smears less across edges.
         # pull_push's first and last levels are fused with the residual and the correction (the same bits), so
-        # no full-size residual or correction array is made: the tail's reconstruct() at 1.5 Mpx
+        # no full-size residual or correction array is made (the fill's time: docs/results/curve-diagnosis.md)
         s1, w1 = _pull_residual(base, values, mask, gain, eps, np.float32(_GAIN_MAX))
         coarse = _pull_push_from([(s1, w1)], _PULL_LEVELS - 1)
         return _push_compose(base, values, mask, coarse, gain)
