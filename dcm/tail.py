@@ -117,7 +117,7 @@ def residual_image(base, values, mask, *, fill="linear", gain=False):
     """
     # a relative residual, so a correction never lights a pixel the base has black
     eps = np.float32(1e-3 * max(float(base.mean()), 1e-12)) if gain else np.float32(0.0)
-    if fill == "pullpush" and mask.size > 1:
+    if fill == "pullpush":
         # a residual reaches about 4 pixels: as good as 8 on office and Garden, and it smears less across edges.
         # pull_push's first and last levels are fused with the residual and the correction (the same bits), so
         # no full-size residual or correction array is made (the fill's time: docs/results/curve-diagnosis.md)
@@ -128,11 +128,8 @@ def residual_image(base, values, mask, *, fill="linear", gain=False):
         res = _gain_residual(base, values, mask, eps, np.float32(_GAIN_MAX))
     else:
         res = values - base
-    if fill == "pullpush":
-        corr = pull_push(res, mask, levels=_PULL_LEVELS)
-    else:
-        rows, cols = np.nonzero(mask)
-        corr = linear_fill(rows, cols, res[rows, cols], mask.shape)
+    rows, cols = np.nonzero(mask)
+    corr = linear_fill(rows, cols, res[rows, cols], mask.shape)
     return _compose(base, corr, values, mask, gain)
 
 
